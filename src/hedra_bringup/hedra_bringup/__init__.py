@@ -1,0 +1,1 @@
+"""HEDRA bringup: launch files, parameter profiles, one-process runner, demo."""

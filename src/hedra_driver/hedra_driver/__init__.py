@@ -1,0 +1,1 @@
+"""HEDRA driver: wire protocol, length-counts mapping, driver node, mock board."""

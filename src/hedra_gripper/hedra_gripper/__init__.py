@@ -1,0 +1,1 @@
+"""HEDRA three-jaw gripper: linkage kinematics, grasp behaviour, Grasp action node."""

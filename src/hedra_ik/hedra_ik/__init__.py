@@ -1,0 +1,1 @@
+"""HEDRA inverse kinematics: robot model, pose to configuration, force-density QP."""

@@ -1,0 +1,21 @@
+cmake_minimum_required(VERSION 3.8)
+project(hedra_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/CableCommand.msg"
+  "msg/ActuatorCommand.msg"
+  "msg/BoardStatus.msg"
+  "msg/GripperState.msg"
+  "srv/SolveIK.srv"
+  "action/Grasp.action"
+  DEPENDENCIES std_msgs geometry_msgs action_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,1 @@
+"""HEDRA physics simulation: MuJoCo model from the profile, simulated board."""
