@@ -15,7 +15,13 @@ want=$(sha256sum requirements.txt | cut -d' ' -f1)
 have=$(cat "$VENV/.requirements.sha256" 2>/dev/null || true)
 if [ "$want" != "$have" ]; then
   echo "setup: installing pinned Python packages (requirements.txt) into $VENV"
-  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r requirements.txt
+  # This machine's pip configuration names local mirrors that may be absent: drop that noise.
+  set +e
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r requirements.txt 2>&1 \
+    | grep -v "^WARNING: Location '"
+  pip_rc=${PIPESTATUS[0]}
+  set -e
+  [ "$pip_rc" = 0 ] || { echo "setup: pip install failed" >&2; exit 1; }
   echo "$want" > "$VENV/.requirements.sha256"
 else
   echo "setup: $VENV already has requirements.txt installed"
