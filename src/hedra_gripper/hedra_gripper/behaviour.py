@@ -1,0 +1,281 @@
+"""
+Grasp state machine of the three-jaw gripper (plain Python, no rclpy).
+
+Time-stepped and pure: feed a ``Measurement`` (time, aperture, cable tension,
+driver health) to ``GraspBehaviour.update`` and get back the aperture to command,
+the state, feedback and, once a goal ends, its ``GraspResult``.  Goals come in
+through ``start`` (a new goal preempts the old one, which ends ABORTED) and
+``cancel`` (stops where the jaws are).
+
+Conventions follow ros2_control's gripper_action_controller:
+
+* ``goal_tolerance``: the goal is reached when ``|aperture - goal| <= tolerance``;
+* stall: the aperture speed stays below ``stall_velocity_threshold`` while the load
+  is high for ``stall_timeout`` seconds.  "Load is high" means the measured
+  tension exceeds the tension the model needs to close the empty gripper at that
+  aperture (the spring) by ``stall_effort_threshold``, or reaches
+  ``stall_effort_fraction`` of the goal's ``max_effort`` (the current limit);
+* ``allow_stalling``: a stall ends the goal SUCCEEDED with ``stalled`` true (an
+  object is grasped); otherwise ABORTED.
+
+While closing, the command leads the measured aperture by at most
+``closing_lead`` (never past the goal), so that a blocked finger never leaves the
+motor's position loop with a large error (the board would latch a STALL fault
+after 500 ms of saturated output).  After a stall the command stays
+``hold_squeeze`` inside the stall aperture, which keeps squeezing the object.
+
+States are numbered as ``hedra_msgs/GripperState.STATE_*``.
+"""
+
+from dataclasses import dataclass
+import math
+
+UNKNOWN = 0
+OPEN = 1
+CLOSING = 2
+HOLDING = 3
+STALLED = 4
+OPENING = 5
+RELEASED = 6
+FAULT = 7
+
+STATE_NAMES = {UNKNOWN: 'UNKNOWN', OPEN: 'OPEN', CLOSING: 'CLOSING', HOLDING: 'HOLDING',
+               STALLED: 'STALLED', OPENING: 'OPENING', RELEASED: 'RELEASED', FAULT: 'FAULT'}
+
+SUCCEEDED = 'succeeded'
+ABORTED = 'aborted'
+CANCELED = 'canceled'
+
+
+@dataclass
+class BehaviourConfig:
+    """Tuning of the grasp behaviour (SI units)."""
+
+    goal_tolerance: float = 0.002            # m
+    stall_velocity_threshold: float = 0.005  # m/s of aperture
+    stall_timeout: float = 0.25              # s
+    stall_effort_threshold: float = 2.0      # N of tension above the empty-gripper tension
+    stall_effort_fraction: float = 0.9       # of max_effort
+    allow_stalling: bool = True
+    closing_lead: float = 0.002              # m of aperture ahead of the measurement
+    hold_squeeze: float = 0.002              # m of aperture inside the stall point
+    goal_timeout: float = 10.0               # s
+    velocity_time_constant: float = 0.03     # s, low-pass of the aperture speed
+    open_aperture: float = 0.045             # m, fully open (from the model)
+    closed_aperture: float = 0.0             # m, fully closed (from the model)
+
+    def validate(self):
+        """Raise ValueError on a negative or inconsistent setting."""
+        for name in ('goal_tolerance', 'stall_velocity_threshold', 'stall_timeout',
+                     'stall_effort_threshold', 'closing_lead', 'hold_squeeze',
+                     'goal_timeout', 'velocity_time_constant'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be finite and >= 0, got {value}')
+        if not 0.0 < self.stall_effort_fraction <= 1.0:
+            raise ValueError('stall_effort_fraction must be in (0, 1]')
+        if not self.closed_aperture < self.open_aperture:
+            raise ValueError('closed_aperture must be below open_aperture')
+
+
+@dataclass
+class Measurement:
+    """One sample of the gripper as the driver reports it."""
+
+    t: float                 # s, monotonic time of the sample
+    aperture: float          # m
+    effort: float            # N, cable tension
+    ok: bool = True          # driver enabled, no fault, data fresh
+    reason: str = ''         # why not ok
+
+
+@dataclass
+class GraspResult:
+    """How a goal ended (fields of hedra_msgs/action/Grasp's result + the outcome)."""
+
+    outcome: str             # SUCCEEDED, ABORTED or CANCELED
+    position: float
+    effort: float
+    stalled: bool
+    reached_goal: bool
+    message: str = ''
+
+
+@dataclass
+class Output:
+    """What one update step asks for."""
+
+    state: int
+    command: float           # aperture to command, m; NaN = send nothing
+    position: float
+    effort: float
+    stalled: bool
+    reached_goal: bool
+    object_detected: bool
+    result: GraspResult = None
+
+    @property
+    def state_name(self):
+        """Name of the state, for humans."""
+        return STATE_NAMES[self.state]
+
+
+class GraspBehaviour:
+    """The grasp state machine (module docstring)."""
+
+    def __init__(self, config=None, free_tension=None):
+        """Build from a config and a function aperture -> empty-gripper tension (N)."""
+        self.config = config or BehaviourConfig()
+        self.config.validate()
+        self._free_tension = free_tension or (lambda aperture: 0.0)
+        self.state = UNKNOWN
+        self._goal = None           # (target, max_effort, closing, t_start)
+        self._command = math.nan
+        self._had_object = False
+        self._last = None
+        self._velocity = 0.0
+        self._stall_since = None
+        self._stalled = False
+        self._reached = False
+
+    # -- goals -----------------------------------------------------------------------
+    @property
+    def active(self):
+        """Tell whether a goal runs."""
+        return self._goal is not None
+
+    def start(self, t, target, max_effort):
+        """
+        Start a goal: close or open to ``target`` (m, clamped) with ``max_effort`` N.
+
+        Returns the preempted goal's result (ABORTED) or None.
+        """
+        if not (math.isfinite(target) and math.isfinite(max_effort) and max_effort > 0.0):
+            raise ValueError(f'invalid goal: position {target}, max_effort {max_effort}')
+        previous = None
+        if self._goal is not None:
+            previous = self._finish(ABORTED, 'preempted by a new goal')
+        cfg = self.config
+        target = min(max(target, cfg.closed_aperture), cfg.open_aperture)
+        aperture = self._last.aperture if self._last else cfg.open_aperture
+        self._goal = (target, float(max_effort), target < aperture, t)
+        self._stall_since = None
+        self._stalled = False
+        self._reached = False
+        return previous
+
+    def cancel(self, t):
+        """Cancel the active goal: the jaws stop where they are.  Returns its result."""
+        if self._goal is None:
+            return None
+        if self._last is not None:
+            self._command = self._last.aperture
+        result = self._finish(CANCELED, 'canceled')
+        self.state = self._idle_state()
+        return result
+
+    # -- stepping --------------------------------------------------------------------
+    def update(self, m):
+        """Advance with one measurement; return an ``Output``."""
+        result = None
+        self._estimate_velocity(m)
+        if not m.ok:
+            if self._goal is not None:
+                result = self._finish(ABORTED, m.reason or 'driver not ready')
+            self.state = FAULT
+            self._command = math.nan
+            return self._output(m, result)
+        if self.state in (UNKNOWN, FAULT) and self._goal is None:
+            self.state = self._idle_state()
+        if self._goal is not None:
+            result = self._step_goal(m)
+        return self._output(m, result)
+
+    def _step_goal(self, m):
+        cfg = self.config
+        target, max_effort, closing, t0 = self._goal
+        if abs(m.aperture - target) <= cfg.goal_tolerance:
+            self._reached = True
+            self._command = target
+            result = self._finish(SUCCEEDED, '')
+            if closing or m.aperture < cfg.open_aperture - cfg.goal_tolerance:
+                self.state = HOLDING
+            else:
+                self.state = RELEASED if self._had_object else OPEN
+            self._had_object = False
+            return result
+        if m.t - t0 > cfg.goal_timeout:
+            self._command = m.aperture
+            result = self._finish(
+                ABORTED, f'goal not reached in {cfg.goal_timeout:.1f} s '
+                f'(aperture {m.aperture * 1e3:.1f} mm, goal {target * 1e3:.1f} mm)')
+            self.state = self._idle_state()
+            return result
+        if closing and self._stall_detected(m, max_effort):
+            self._stalled = True
+            if cfg.allow_stalling:
+                self._command = max(target, m.aperture - cfg.hold_squeeze)
+                self._had_object = True
+                result = self._finish(SUCCEEDED, '')
+            else:
+                self._command = m.aperture
+                result = self._finish(
+                    ABORTED, f'stalled at {m.aperture * 1e3:.1f} mm before the goal '
+                    f'{target * 1e3:.1f} mm and allow_stalling is false')
+            self.state = STALLED
+            return result
+        if closing:
+            self.state = CLOSING
+            self._command = max(target, m.aperture - cfg.closing_lead)
+        else:
+            self.state = OPENING
+            self._command = target
+        return None
+
+    def _stall_detected(self, m, max_effort):
+        cfg = self.config
+        loaded = (m.effort - self._free_tension(m.aperture) >= cfg.stall_effort_threshold
+                  or m.effort >= cfg.stall_effort_fraction * max_effort)
+        if abs(self._velocity) < cfg.stall_velocity_threshold and loaded:
+            if self._stall_since is None:
+                self._stall_since = m.t
+            return m.t - self._stall_since >= cfg.stall_timeout
+        self._stall_since = None
+        return False
+
+    def _estimate_velocity(self, m):
+        last = self._last
+        self._last = m
+        if last is None or not m.t > last.t:
+            return
+        dt = m.t - last.t
+        raw = (m.aperture - last.aperture) / dt
+        tau = self.config.velocity_time_constant
+        alpha = 1.0 if tau <= 0.0 else min(1.0, dt / tau)
+        self._velocity += alpha * (raw - self._velocity)
+
+    def _idle_state(self):
+        if self._last is None:
+            return UNKNOWN
+        if self._last.aperture >= self.config.open_aperture - self.config.goal_tolerance:
+            return RELEASED if self._had_object else OPEN
+        if self._had_object:
+            return STALLED
+        return HOLDING
+
+    def _finish(self, outcome, message):
+        last = self._last
+        position = last.aperture if last else math.nan
+        effort = last.effort if last else math.nan
+        self._goal = None
+        return GraspResult(outcome, position, effort, self._stalled, self._reached, message)
+
+    def _output(self, m, result):
+        return Output(state=self.state, command=self._command, position=m.aperture,
+                      effort=m.effort, stalled=self._stalled, reached_goal=self._reached,
+                      object_detected=self.state == STALLED, result=result)
+
+    @property
+    def velocity(self):
+        """Return the filtered aperture speed, m/s."""
+        return self._velocity

@@ -1,0 +1,65 @@
+"""The gripper plant for the mock board: motor, spool, spring, linkage, objects."""
+
+from hedra_gripper.plant import GripperPlant, make_object
+import pytest
+
+
+def run(plant, target_pull, seconds, kp=0.01, dt=0.002):
+    """Drive the plant with the board's default P position loop toward a pull."""
+    target = target_pull * plant.counts_per_metre
+    for _ in range(int(seconds / dt)):
+        duty = max(-1.0, min(1.0, kp * (target - plant.position_counts)))
+        plant.step(dt, duty)
+
+
+def test_closes_on_nothing_and_springs_back():
+    plant = GripperPlant()
+    assert plant.aperture == pytest.approx(0.045, abs=1e-4)
+    run(plant, plant.model.max_pull, 2.0)
+    assert plant.aperture < 0.002
+    assert plant.tension == pytest.approx(plant.model.spring_force(plant.pull), rel=0.05)
+    closed = plant.aperture
+    plant.step(0.5, 0.0)  # motor off: the spring back-drives the gear, slowly
+    assert plant.aperture > closed + 0.002
+    run(plant, 0.0, 2.0)  # the position loop unwinds the cable; the spring opens the jaws
+    assert plant.aperture > 0.044
+    assert plant.tension == pytest.approx(0.0, abs=0.1)
+
+
+@pytest.mark.parametrize('name', ['ball', 'toy'])
+def test_stops_on_object_near_its_size(name):
+    plant = GripperPlant(obj=make_object(name, offset=(0.004, -0.003)))
+    run(plant, plant.model.max_pull, 2.0)
+    radius = plant.obj.radius
+    assert radius - 0.010 < plant.aperture < radius
+    assert plant.grip_force() > 1.0
+    assert plant.can_lift()
+    cx, cy = plant.object_centre
+    assert abs(cx) < 1e-3 and abs(cy) < 1e-3  # pushed onto the axis
+
+
+def test_rigid_toy_deforms_less_than_soft_ball():
+    ball = GripperPlant(obj='ball')
+    toy = GripperPlant(obj=make_object('toy', diameter=0.060))
+    for plant in (ball, toy):
+        run(plant, plant.model.max_pull, 2.0)
+    assert toy.aperture > ball.aperture + 0.002
+
+
+def test_current_rises_with_load_and_stall_current():
+    plant = GripperPlant(obj='toy')
+    _, free = plant.step(0.2, 0.5)
+    run(plant, plant.model.max_pull, 2.0)
+    _, stalled = plant.step(0.05, 1.0)
+    assert stalled > 3 * free
+    assert stalled == pytest.approx(12.0 / 10.9, rel=0.02)
+    assert plant.tension == pytest.approx(stalled * plant.tension_per_amp(), rel=0.05)
+
+
+def test_bad_input():
+    plant = GripperPlant()
+    with pytest.raises(ValueError):
+        plant.step(-0.1, 0.5)
+    assert plant.step(0.0, float('nan')) == (0, 0.0)
+    with pytest.raises(ValueError, match='unknown object'):
+        make_object('anvil')
