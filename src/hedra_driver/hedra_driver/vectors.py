@@ -150,6 +150,8 @@ def _requests() -> List[Dict]:
         req('enable_ok', p.ENABLE, p.Enable(0x0F).pack(), 'ACK', acked='ENABLE'),
         req('enable_bad_motor', p.ENABLE, p.Enable(0x10).pack(), 'NACK', 'BAD_MOTOR'),
         req('disable_ok', p.DISABLE, p.Disable(0x01).pack(), 'ACK', acked='DISABLE'),
+        req('disable_every_bit', p.DISABLE, p.Disable(0xFFFFFFFFFFFFFFFF).pack(), 'ACK',
+            acked='DISABLE'),
         req('zero_disabled_ok', p.ZERO, p.Zero(0x0F).pack(), 'ACK', acked='ZERO'),
         req('zero_bad_motor', p.ZERO, p.Zero(1 << 63).pack(), 'NACK', 'BAD_MOTOR'),
         req('clear_faults_ok', p.CLEAR_FAULTS, p.ClearFaults(0x0F).pack(), 'ACK',
