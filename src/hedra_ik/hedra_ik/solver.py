@@ -1,0 +1,300 @@
+"""
+IK solver: goal -> configuration -> inverse statics -> rest lengths, and its results.
+
+The entry point other packages use::
+
+    solver = IKSolver('paper_sim')
+    result = solver.solve_pose([0.0, 0.0, 0.7], [0.0, 0.0, 0.0, 1.0])
+    if result.success:
+        result.rest_lengths          # {cable name: m}
+    doc = result.to_document()       # hedra.solution/1
+"""
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import numpy as np
+
+from hedra_ik import kinematics
+from hedra_ik.model import RobotModel
+from hedra_ik.statics import StaticsSolver
+
+CODES = ('OK', 'UNREACHABLE', 'INFEASIBLE', 'INVALID_GOAL', 'SOLVER_ERROR')
+SCHEMA = 'hedra.solution/1'
+BASE_FRAME = 'hedra_base'
+
+
+@dataclass
+class IKResult:
+    """Outcome of one IK goal (see the spec's ``hedra.solution/1``)."""
+
+    code: str
+    message: str
+    goal_position: list
+    goal_orientation: list
+    model: RobotModel
+    solve_time: float = 0.0
+    residual: float = None
+    config: kinematics.Configuration = None
+    statics: object = None
+    position_error: float = None
+    orientation_error: float = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def success(self):
+        """Return True when the code is OK (motors may move)."""
+        return self.code == 'OK'
+
+    @property
+    def has_solution(self):
+        """Return True when the result carries a (best-effort) solution."""
+        return self.code in ('OK', 'UNREACHABLE') and self.config is not None
+
+    def _by_name(self, values, names):
+        if values is None:
+            return {}
+        return {n: float(v) for n, v in zip(names, values)}
+
+    @property
+    def rest_lengths(self):
+        """Return the rest length per cable, m (empty without statics)."""
+        st = self.statics
+        return self._by_name(st.rest_lengths if st and st.ok else None, self.model.cable_names)
+
+    @property
+    def tensions(self):
+        """Return the tension per cable, N."""
+        st = self.statics
+        return self._by_name(st.tensions if st and st.ok else None, self.model.cable_names)
+
+    @property
+    def actuator_rest_lengths(self):
+        """Return the clustered rest length per actuator, m."""
+        st = self.statics
+        return self._by_name(st.actuator_rest_lengths if st and st.ok else None,
+                             self.model.actuator_names)
+
+    @property
+    def actuator_tensions(self):
+        """Return the common tension per actuator, N."""
+        st = self.statics
+        return self._by_name(st.actuator_tensions if st and st.ok else None,
+                             self.model.actuator_names)
+
+    def body_poses(self):
+        """Return ``[{'name', 'position', 'orientation_xyzw'}]`` for every body."""
+        if self.config is None:
+            return []
+        return [{'name': f'b{k}', 'position': [float(v) for v in pos],
+                 'orientation_xyzw': [float(v) for v in kinematics.matrix_to_quat(rot)]}
+                for k, (pos, rot) in enumerate(zip(self.config.positions,
+                                                   self.config.rotations))]
+
+    def ee_pose(self):
+        """Return the predicted end-effector pose as a dict (None without a configuration)."""
+        if self.config is None:
+            return None
+        return {'position': [float(v) for v in self.config.ee_position],
+                'orientation_xyzw': [float(v) for v in
+                                     kinematics.matrix_to_quat(self.config.ee_rotation)]}
+
+    def to_document(self):
+        """Return the ``hedra.solution/1`` dict of this result."""
+        solution = None
+        if self.has_solution:
+            solution = {
+                'rest_lengths': self.rest_lengths,
+                'tensions': self.tensions,
+                'actuator_rest_lengths': self.actuator_rest_lengths,
+                'body_poses': self.body_poses(),
+                'ee_pose': self.ee_pose(),
+            }
+        residual = None if self.residual is None or not math.isfinite(self.residual) \
+            else float(self.residual)
+        return {
+            'schema': SCHEMA,
+            'profile': self.model.name,
+            'goal': {'position': _json_list(self.goal_position),
+                     'orientation_xyzw': _json_list(self.goal_orientation)},
+            'status': {'success': self.success, 'code': self.code, 'message': self.message,
+                       'solve_time_s': float(self.solve_time),
+                       'equilibrium_residual': residual},
+            'model': self.model.to_dict(),
+            'solution': solution,
+        }
+
+
+def _json_list(values):
+    """Floats for JSON; non-finite values become None (JSON has no NaN)."""
+    if values is None:
+        return None
+    out = []
+    for v in values:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            out.append(None)
+            continue
+        out.append(f if math.isfinite(f) else None)
+    return out
+
+
+def _vector(values, size, what):
+    """Return (array, error message)."""
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None, f'{what} must be {size} numbers'
+    if arr.size != size:
+        return None, f'{what} must be {size} numbers, got {arr.size}'
+    if not np.all(np.isfinite(arr)):
+        return None, f'{what} has a non-finite value (NaN or inf): {arr.tolist()}'
+    return arr, ''
+
+
+def normalise_quaternion(quat):
+    """Return (unit quaternion, error message); within 1e-3 of unit norm is normalised."""
+    arr, err = _vector(quat, 4, 'orientation_xyzw')
+    if err:
+        return None, err
+    norm = float(np.linalg.norm(arr))
+    if abs(norm - 1.0) > 1e-3:
+        return None, f'quaternion norm {norm:.6g} is not within 1e-3 of 1'
+    return arr / norm, ''
+
+
+class IKSolver:
+    """Pose goals to cable rest lengths for one robot model (keeps a warm QP)."""
+
+    def __init__(self, profile='paper_sim', overrides=None):
+        """
+        Build the model and the statics solver.
+
+        :param profile: a :class:`RobotModel`, or a profile name, YAML path or dict
+        :param overrides: profile field overrides (ignored for a model)
+        :raises ValueError: on an invalid profile, naming the field
+        :raises RuntimeError: when the reference configuration has no taut equilibrium
+        """
+        if isinstance(profile, RobotModel):
+            self.model = profile
+        else:
+            self.model = RobotModel.from_profile(profile, overrides)
+        self.statics = StaticsSolver(self.model)
+        self.reference = self.solve_shape(0.0, 0.0)
+        if not self.reference.success:
+            raise RuntimeError('reference configuration has no taut equilibrium: '
+                               + self.reference.message)
+        rest = self.reference.statics.rest_lengths
+        self.model.as_built_rest_lengths = {
+            name: float(rest[i]) for i, name in enumerate(self.model.cable_names)
+            if self.model.passive[i]}
+
+    def _invalid(self, message, position, orientation, start):
+        return IKResult('INVALID_GOAL', message, _as_list(position), _as_list(orientation),
+                        self.model, time.perf_counter() - start)
+
+    def _finish(self, fit, position, orientation, start):
+        code, message = 'OK', ''
+        if not fit.reachable:
+            code, message = 'UNREACHABLE', 'goal unreachable: ' + fit.reason
+        statics = self.statics.solve(fit.config)
+        if not statics.ok:
+            if code == 'OK':
+                code, message = statics.code, statics.message
+            else:
+                message += f' (nearest configuration: {statics.message})'
+        result = IKResult(code, message, list(position), list(orientation), self.model,
+                          config=fit.config, statics=statics,
+                          position_error=fit.position_error,
+                          orientation_error=fit.orientation_error)
+        if statics.ok:
+            result.residual = statics.residual
+        if code not in ('OK', 'UNREACHABLE'):
+            result.config = None
+        result.solve_time = time.perf_counter() - start
+        return result
+
+    def solve_pose(self, position, orientation_xyzw, frame_id=BASE_FRAME):
+        """
+        Solve for an end-effector pose goal in ``hedra_base``.
+
+        :param position: [x, y, z], m
+        :param orientation_xyzw: quaternion [x, y, z, w]
+        :param frame_id: the goal's frame; anything but ``hedra_base`` is INVALID_GOAL
+        :return: :class:`IKResult`
+        """
+        start = time.perf_counter()
+        if frame_id != BASE_FRAME:
+            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
+                                 position, orientation_xyzw, start)
+        pos, err = _vector(position, 3, 'position')
+        if err:
+            return self._invalid(err, position, orientation_xyzw, start)
+        quat, err = normalise_quaternion(orientation_xyzw)
+        if err:
+            return self._invalid(err, position, orientation_xyzw, start)
+        fit = kinematics.fit_pose(self.model, pos, kinematics.quat_to_matrix(quat))
+        return self._finish(fit, pos.tolist(), quat.tolist(), start)
+
+    def solve_position(self, position, frame_id=BASE_FRAME):
+        """
+        Solve for an end-effector position goal (orientation free, twist 0).
+
+        :return: :class:`IKResult` whose goal orientation is the one found
+        """
+        start = time.perf_counter()
+        if frame_id != BASE_FRAME:
+            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
+                                 position, None, start)
+        pos, err = _vector(position, 3, 'position')
+        if err:
+            return self._invalid(err, position, None, start)
+        fit = kinematics.fit_position(self.model, pos)
+        quat = kinematics.matrix_to_quat(fit.config.ee_rotation)
+        return self._finish(fit, pos.tolist(), quat.tolist(), start)
+
+    def solve_shape(self, bend, direction, twist=0.0, contraction=0.0):
+        """
+        Solve for named shape parameters (total bend, its direction, twist; rad).
+
+        Values beyond the limits give UNREACHABLE with the clamped shape.
+        """
+        start = time.perf_counter()
+        values, err = _vector([bend, direction, twist, contraction], 4, 'shape')
+        if err:
+            return self._invalid(err, None, None, start)
+        bend, direction, twist, contraction = (float(v) for v in values)
+        lim = self.model.limits
+        reasons = []
+        if bend < 0:
+            bend, direction = -bend, direction + math.pi
+        if bend > lim['max_bend'] + 1e-12:
+            reasons.append(f'bend {math.degrees(bend):.2f} deg exceeds the limit '
+                           f'{math.degrees(lim["max_bend"]):.2f} deg')
+        if abs(twist) > lim['max_twist'] + 1e-12:
+            reasons.append(f'twist {math.degrees(twist):.2f} deg exceeds the limit '
+                           f'{math.degrees(lim["max_twist"]):.2f} deg')
+        if not lim['min_contraction'] - 1e-12 <= contraction <= lim['max_contraction'] + 1e-12:
+            reasons.append(f'contraction {contraction:g} outside '
+                           f'[{lim["min_contraction"]:g}, {lim["max_contraction"]:g}]')
+        wanted = kinematics.shape_configuration(self.model, bend, direction, twist, contraction)
+        config = kinematics.shape_configuration(
+            self.model, min(bend, lim['max_bend']), direction,
+            max(-lim['max_twist'], min(twist, lim['max_twist'])),
+            min(max(contraction, lim['min_contraction']), lim['max_contraction']))
+        pos_err = float(np.linalg.norm(config.ee_position - wanted.ee_position))
+        ori_err = kinematics.rotation_angle(config.ee_rotation.T @ wanted.ee_rotation)
+        fit = kinematics.PoseFit(config, not reasons, pos_err, ori_err, '; '.join(reasons))
+        quat = kinematics.matrix_to_quat(wanted.ee_rotation)
+        return self._finish(fit, wanted.ee_position.tolist(), quat.tolist(), start)
+
+
+def _as_list(values):
+    if values is None:
+        return None
+    try:
+        return list(values)
+    except TypeError:
+        return [values]
