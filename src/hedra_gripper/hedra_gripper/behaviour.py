@@ -57,8 +57,8 @@ class BehaviourConfig:
     stall_effort_threshold: float = 2.0      # N of tension above the empty-gripper tension
     stall_effort_fraction: float = 0.9       # of max_effort
     allow_stalling: bool = True
-    closing_lead: float = 0.002              # m of aperture ahead of the measurement
-    hold_squeeze: float = 0.002              # m of aperture inside the stall point
+    closing_lead: float = 0.0015             # m of aperture ahead of the measurement
+    hold_squeeze: float = 0.0015             # m of aperture inside the stall point
     goal_timeout: float = 10.0               # s
     velocity_time_constant: float = 0.03     # s, low-pass of the aperture speed
     open_aperture: float = 0.045             # m, fully open (from the model)

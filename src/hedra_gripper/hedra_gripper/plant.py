@@ -22,7 +22,15 @@ What it simulates (every constant from the profile's ``drive`` section):
 
 The cable tension is quasi-static (fingers and slider are light); the motor is the
 only dynamic element.  ``step`` integrates in substeps of at most
-``max_substep`` seconds so that stiff contacts stay stable.
+``max_substep`` seconds so that stiff contacts stay stable.  As in
+``hedra_driver.plant.DCMotorPlant``, the 156:1 gearbox holds with the bridge off
+(duty 0: the spring does not back-drive it); under a non-zero duty a load larger
+than the motor's torque does turn it backwards.
+
+The attributes the mock board reads or scripts are there too: ``position``
+(float counts, read at a board reset), ``no_load_speed`` (counts/s, for the
+ENCODER fault check), ``stalled`` (jammed shaft), ``driver_fault`` (MC33926 SF)
+and ``external_load`` (extra load, fraction of stall torque).
 """
 
 from dataclasses import dataclass, replace
@@ -103,7 +111,10 @@ class GripperPlant:
 
     # -- set-up ------------------------------------------------------------------------
     def reset(self):
-        """Power-up state: spool at 0 (fully open, cable just taut), motor at rest."""
+        """Set the initial state: spool at 0 (fully open, cable just taut), motor at rest."""
+        self.stalled = False
+        self.driver_fault = False
+        self.external_load = 0.0
         self.angle = 0.0
         self.speed = 0.0
         self.current = 0.0
@@ -127,6 +138,16 @@ class GripperPlant:
     def counts_per_metre(self):
         """Return the encoder counts per metre of cable pull."""
         return self.counts_per_rev / (2.0 * math.pi * self.spool_radius)
+
+    @property
+    def no_load_speed(self):
+        """Return the motor's no-load speed at full duty, counts/s."""
+        return self.voltage / self.k_e * self.counts_per_rev / (2.0 * math.pi)
+
+    @property
+    def position(self):
+        """Return the encoder position as a float, counts (what the board floors)."""
+        return self.angle * self.counts_per_rev / (2.0 * math.pi)
 
     @property
     def position_counts(self):
@@ -207,19 +228,27 @@ class GripperPlant:
         if not (dt >= 0.0 and math.isfinite(dt)):
             raise ValueError(f'dt must be finite and >= 0, got {dt}')
         duty = min(1.0, max(-1.0, float(duty))) if math.isfinite(duty) else 0.0
+        if self.driver_fault:
+            duty = 0.0  # the bridge is off while SF is asserted
         n = max(1, int(math.ceil(dt / self.max_substep)))
         h = dt / n
         r, ke, res = self.spool_radius, self.k_e, self.resistance
+        stall_torque = self.efficiency * ke * self.voltage / res
+        alpha = min(1.0, h / self.time_constant) if self.time_constant > 0 else 1.0
         for _ in range(n):
             self.tension = self._tension(self.pull, move_object=True)
-            load = self.tension * r
-            steady = (duty * self.voltage - load * res / (self.efficiency * ke)) / ke
-            alpha = min(1.0, h / self.time_constant) if self.time_constant > 0 else 1.0
-            self.speed += alpha * (steady - self.speed)
+            if self.stalled:
+                self.speed = 0.0
+            elif duty == 0.0:
+                self.speed -= alpha * self.speed  # the gearbox holds: no back-driving
+            else:
+                load = self.tension * r + self.external_load * stall_torque
+                steady = (duty * self.voltage - load * res / (self.efficiency * ke)) / ke
+                self.speed += alpha * (steady - self.speed)
             self.angle += self.speed * h
-            self.current = (duty * self.voltage - ke * self.speed) / res
+            self.current = (duty * self.voltage - ke * self.speed) / res if duty else 0.0
         self.tension = self._tension(self.pull)
-        return self.position_counts, abs(self.current)
+        return self.position, abs(self.current)
 
     def tension_per_amp(self):
         """Cable tension per amp of motor current at stall (the drive's constant), N/A."""

@@ -50,7 +50,7 @@ def test_close_on_nothing_reaches_goal_and_holds():
     outs = trace(b, 0.02, aps, [free_tension(a) for a in aps])
     assert outs[1].state == bh.CLOSING
     # the command leads the measurement by closing_lead, never past the goal
-    assert outs[1].command == pytest.approx(outs[1].position - 0.002)
+    assert outs[1].command == pytest.approx(outs[1].position - 0.0015)
     i, res = first_result(outs)
     assert res.outcome == bh.SUCCEEDED and res.reached_goal and not res.stalled
     assert res.position <= 0.002
@@ -82,9 +82,9 @@ def test_close_on_object_stalls_after_timeout():
     assert (i - stop) * DT >= 0.25
     assert (i - stop) * DT < 0.25 + 0.2
     assert outs[i].state == bh.STALLED and outs[i].object_detected
-    assert outs[i].command == pytest.approx(0.030 - 0.002)  # keeps squeezing
+    assert outs[i].command == pytest.approx(0.030 - 0.0015)  # keeps squeezing
     later = trace(b, 2.0, [0.030], [efforts[-1]])[0]
-    assert later.state == bh.STALLED and later.command == pytest.approx(0.028)
+    assert later.state == bh.STALLED and later.command == pytest.approx(0.0285)
 
 
 def test_stall_on_max_effort_alone():

@@ -19,8 +19,10 @@ def test_closes_on_nothing_and_springs_back():
     assert plant.aperture < 0.002
     assert plant.tension == pytest.approx(plant.model.spring_force(plant.pull), rel=0.05)
     closed = plant.aperture
-    plant.step(0.5, 0.0)  # motor off: the spring back-drives the gear, slowly
-    assert plant.aperture > closed + 0.002
+    plant.step(0.5, 0.0)  # bridge off: the 156:1 gearbox holds against the spring
+    assert plant.aperture == pytest.approx(closed, abs=1e-4)
+    plant.step(0.1, -0.05)  # a little reverse duty: the spring helps it open
+    assert plant.aperture > closed + 0.001
     run(plant, 0.0, 2.0)  # the position loop unwinds the cable; the spring opens the jaws
     assert plant.aperture > 0.044
     assert plant.tension == pytest.approx(0.0, abs=0.1)
@@ -60,6 +62,53 @@ def test_bad_input():
     plant = GripperPlant()
     with pytest.raises(ValueError):
         plant.step(-0.1, 0.5)
-    assert plant.step(0.0, float('nan')) == (0, 0.0)
+    assert plant.step(0.0, float('nan')) == (0.0, 0.0)
     with pytest.raises(ValueError, match='unknown object'):
         make_object('anvil')
+
+
+def test_board_fault_hooks():
+    plant = GripperPlant()
+    plant.stalled = True
+    pos, amps = plant.step(0.1, 1.0)
+    assert pos == 0.0 and amps == pytest.approx(12.0 / 10.9)
+    plant.stalled, plant.driver_fault = False, True
+    assert plant.step(0.1, 1.0) == (0.0, 0.0)
+    plant.driver_fault = False
+    free = GripperPlant()
+    plant.external_load = 0.5
+    plant.step(0.2, 0.8)
+    free.step(0.2, 0.8)
+    assert 0.0 < plant.position < free.position
+    assert free.no_load_speed == pytest.approx(3386, rel=0.01)
+
+
+def test_runs_on_the_mock_board_logic():
+    """
+    The plant as motor 3 of the driver's board logic (skipped without hedra_driver).
+
+    Closing on the ball with the command leading the encoder by 0.6 mm of pull (as the
+    behaviour does) never saturates the board's position loop, so no fault latches.
+    """
+    board = pytest.importorskip('hedra_driver.board')
+    proto = pytest.importorskip('hedra_driver.protocol')
+    from hedra_driver.plant import DCMotorPlant
+
+    gripper = GripperPlant(obj='ball')
+    logic = board.BoardLogic([DCMotorPlant() for _ in range(3)] + [gripper],
+                             counts_per_rev=20, loop_hz=1000, now=0.0)
+
+    def send(msg, now):
+        return proto.decode(proto.FrameParser().feed(logic.handle(
+            proto.Frame(msg.TYPE, 1, msg.pack()), now))[0])
+
+    assert isinstance(send(proto.Enable(proto.mask_of([3])), 0.0), proto.Ack)
+    lead = int(0.0006 * gripper.counts_per_metre)  # duty ~0.6 at the default kp 0.01
+    status = None
+    for k in range(1, 301):  # 3 s at 100 Hz
+        target = status.motors[3].position + lead if status else lead
+        status = send(proto.SetTargets((0, 0, 0, target)), 0.01 * k)
+    motor = status.motors[3]
+    assert motor.faults == 0 and motor.enabled
+    assert gripper.obj.radius - 0.010 < gripper.aperture < gripper.obj.radius
+    assert motor.current_ma > 300
