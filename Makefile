@@ -1,5 +1,5 @@
 # HEDRA workspace. `make demo` runs the demo on simulated hardware, `make test` the tests.
-.PHONY: setup build test clean
+.PHONY: setup build test clean firmware
 
 setup:
 	@scripts/setup.sh
@@ -11,3 +11,7 @@ test:
 
 clean:
 	rm -rf build install log out
+
+# Board firmware (real and simulated-plant builds) and its simavr runner; prints flash/RAM use.
+firmware:
+	$(MAKE) -C src/hedra_driver/firmware

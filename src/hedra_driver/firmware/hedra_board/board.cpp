@@ -1,0 +1,67 @@
+#include "board.h"
+
+#include <Arduino.h>
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <util/atomic.h>
+
+#include "config.h"
+#include "control.h"
+#include "hal.h"
+#include "pins.h"
+#include "protocol.h"
+
+// Timer1 ticks: the loop period is set by the timer, the step itself runs in the main loop
+// so that it never blocks the UART receive interrupt (a step takes longer than a byte).
+static volatile uint8_t s_ticks;
+
+ISR(TIMER1_COMPA_vect)
+{
+  if (s_ticks != 0xFF) s_ticks++;
+}
+
+static void timer1_start()
+{
+  // CTC, prescaler 64: 250 kHz / 500 = 500 Hz.
+  TCCR1A = 0;
+  TCCR1B = _BV(WGM12) | _BV(CS11) | _BV(CS10);
+  OCR1A = (uint16_t)(F_CPU / 64 / HEDRA_LOOP_HZ - 1);
+  TCNT1 = 0;
+  TIFR1 = _BV(OCF1A);
+  TIMSK1 = _BV(OCIE1A);
+}
+
+void board_setup()
+{
+  pinMode(PIN_LOOP_LED, OUTPUT);
+  digitalWrite(PIN_LOOP_LED, LOW);
+  hal_init();
+  control_init();
+  protocol_init();
+  Serial.begin(HEDRA_BAUD);
+  protocol_send_boot_hello();
+  timer1_start();
+}
+
+void board_loop()
+{
+  uint8_t ticks;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+  {
+    ticks = s_ticks;
+    if (ticks) s_ticks = 0;
+  }
+  if (ticks) {
+    if (ticks > 1) {
+      const uint16_t missed = (uint16_t)(ticks - 1);
+      g_board.loop_overruns = (g_board.loop_overruns > 0xFFFF - missed) ? 0xFFFF
+                                                                        : g_board.loop_overruns + missed;
+    }
+    digitalWrite(PIN_LOOP_LED, HIGH);
+    control_step();
+    digitalWrite(PIN_LOOP_LED, LOW);
+  }
+  const uint32_t now = millis();
+  protocol_poll(now);
+  control_watchdog(now);
+}

@@ -1,0 +1,603 @@
+/*
+ * hedra_simavr: runs the HEDRA board firmware (the -DHEDRA_SIM_PLANT build) in libsimavr
+ * as an ATmega2560 at 16 MHz and bridges its UART0 to a pseudo-terminal, so that a host
+ * talks to it exactly as to a Mega on USB serial.
+ *
+ *   hedra_simavr [options] FIRMWARE.elf
+ *     --link PATH          also make PATH a symlink to the pty (removed on exit)
+ *     --realtime           pace simulated time to the wall clock (default)
+ *     --no-realtime        run as fast as the host allows (about 4x real time)
+ *     --boot-ms N          on a port open, hold the MCU in reset N wall ms before it runs,
+ *                          as a bootloader does (default 100; pyserial flushes its input
+ *                          right after opening, which would eat an instant HELLO)
+ *     --no-reset-on-open   do not reset the MCU when a client opens the port
+ *     --sf-fault M@T[:D]   assert motor M's SF line (MC33926 fault, active low) at T ms of
+ *                          simulated time after each reset, for D ms (default: for good);
+ *                          may be given up to 8 times
+ *     --control PATH       read commands, one a line, from PATH ("-" = stdin; the runner
+ *                          then exits when stdin closes, like the mock board):
+ *                            sf M 0|1         SF of motor M: 1 asserts the fault, 0 releases
+ *                            driver-fault M / driver-ok M   the same (mock board words)
+ *                            jam M 0|1        block motor M's simulated shaft (1) or free it
+ *                            stall M / unstall M            the same (mock board words)
+ *                            reset | reboot   reset the MCU now (the port stays open)
+ *                            stats            print a STATS line on stdout (below)
+ *                            quit             exit
+ *                          each answered "OK <line>" or "ERR <line>" on stdout (not stats)
+ *     --quiet              no log lines on stderr
+ *
+ * stdout: the first line is "PTY <path>"; then command answers and, per "stats" command:
+ *   STATS sim_ms=<simulated ms since reset> loops=<rising edges of D13>
+ *         loop_hz=<loops per simulated second> busy_avg_us=<mean step time>
+ *         busy_max_us=<longest step> rx=<bytes to the MCU> tx=<bytes from the MCU>
+ * D13 is high while the firmware's position loop runs, so these are measured, not assumed.
+ * Everything libsimavr prints goes to stderr.
+ *
+ * The MCU is reset (and its counters restarted) each time a client opens the pty slave: the
+ * master sees POLLHUP while no slave is open. While no client has the port open the
+ * simulation is paused (what it would do is not observable: the next open resets it).
+ * The runner exits when its parent dies.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/prctl.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "avr_ioport.h"
+#include "avr_uart.h"
+#include "sim_avr.h"
+#include "sim_elf.h"
+#include "sim_irq.h"
+
+#define MOTORS 4
+#define F_CPU_HZ 16000000u
+#define SERVICE_CYCLES 1600u   /* 100 us of simulated time between I/O services */
+#define RING 8192
+#define UCSR0B_ADDR 0xC1
+#define RXEN0_BIT 4
+
+/* Pins the runner drives (see ../hedra_board/pins.h). SF of motor m: D34..D37 = PC3..PC0.
+ * Jam input of motor m (sim plant only): D49..D46 = PL0..PL3. Loop pin: D13 = PB7. */
+static const char kSfPort = 'C';
+static const int kSfBit[MOTORS] = {3, 2, 1, 0};
+static const char kJamPort = 'L';
+static const int kJamBit[MOTORS] = {0, 1, 2, 3};
+
+struct ring {
+    uint8_t buf[RING];
+    size_t head, tail; /* head: write, tail: read */
+};
+
+static size_t ring_count(const struct ring *r) { return (r->head + RING - r->tail) % RING; }
+static int ring_put(struct ring *r, uint8_t b)
+{
+    if (ring_count(r) == RING - 1)
+        return 0;
+    r->buf[r->head] = b;
+    r->head = (r->head + 1) % RING;
+    return 1;
+}
+
+struct fault_event {
+    int motor;
+    uint64_t at_ms, dur_ms; /* dur 0 = for good */
+};
+
+static avr_t *g_avr;
+static int g_master = -1;
+static FILE *g_out;            /* the real stdout */
+static int g_quiet;
+static char g_link[512];
+static volatile sig_atomic_t g_stop;
+
+static struct ring g_rx, g_tx; /* rx: host -> MCU, tx: MCU -> host */
+static int g_xon = 1;
+static int g_client_open;
+
+static int g_sf[MOTORS];       /* 1 = fault asserted (line low) */
+static int g_jam[MOTORS];
+static struct fault_event g_events[8];
+static int g_event_count;
+
+static uint64_t g_reset_cycle;
+static uint64_t g_loops, g_busy_count, g_busy_sum, g_busy_max, g_rise_cycle;
+static uint64_t g_rx_bytes, g_tx_bytes;
+
+static void logf_(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void logf_(const char *fmt, ...)
+{
+    if (g_quiet)
+        return;
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "hedra_simavr: ");
+    vfprintf(stderr, fmt, ap);
+    fprintf(stderr, "\n");
+    va_end(ap);
+}
+
+static uint64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static void sleep_ns(uint64_t ns)
+{
+    struct timespec ts = {(time_t)(ns / 1000000000ull), (long)(ns % 1000000000ull)};
+    nanosleep(&ts, NULL);
+}
+
+static uint64_t sim_ms_since_reset(void)
+{
+    return (g_avr->cycle - g_reset_cycle) * 1000ull / F_CPU_HZ;
+}
+
+/* --- simavr callbacks ------------------------------------------------------------- */
+
+static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    g_tx_bytes++;
+    if (g_client_open)
+        ring_put(&g_tx, (uint8_t)value);
+}
+
+static void on_xon(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)value;
+    (void)param;
+    g_xon = 1;
+}
+
+static void on_xoff(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    if (value)
+        g_xon = 0;
+}
+
+static void on_loop_pin(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    if (value) {
+        g_rise_cycle = g_avr->cycle;
+        g_loops++;
+    } else if (g_rise_cycle) {
+        uint64_t busy = g_avr->cycle - g_rise_cycle;
+        g_busy_count++;
+        g_busy_sum += busy;
+        if (busy > g_busy_max)
+            g_busy_max = busy;
+    }
+}
+
+/* --- input pins --------------------------------------------------------------------- */
+
+/* Drives one input pin: the level is kept as the port's "external" state (so that firmware
+ * writes to PORTx do not override it) and raised on the pin's IRQ. */
+static void drive_port(char port, const int *bits, const int *asserted, int active_low)
+{
+    avr_ioport_external_t ext = {.name = port, .mask = 0, .value = 0};
+    for (int m = 0; m < MOTORS; m++) {
+        int level = asserted[m] ? !active_low : active_low;
+        ext.mask |= 1u << bits[m];
+        if (level)
+            ext.value |= 1u << bits[m];
+    }
+    avr_ioctl(g_avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(port), &ext);
+    for (int m = 0; m < MOTORS; m++) {
+        avr_irq_t *irq = avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ(port), bits[m]);
+        int level = asserted[m] ? !active_low : active_low;
+        /* The IRQ is filtered (only changes propagate) and a reset clears the PIN register
+         * behind its back: raise the opposite level first so the PIN bit is rewritten. */
+        avr_raise_irq(irq, !level);
+        avr_raise_irq(irq, level);
+    }
+}
+
+static void drive_inputs(void)
+{
+    drive_port(kSfPort, kSfBit, g_sf, 1);   /* SF: active low */
+    drive_port(kJamPort, kJamBit, g_jam, 1); /* jam: active low */
+}
+
+static void mcu_reset(const char *why)
+{
+    avr_reset(g_avr);
+    g_reset_cycle = g_avr->cycle;
+    g_xon = 1;
+    g_loops = g_busy_count = g_busy_sum = g_busy_max = g_rise_cycle = 0;
+    g_rx_bytes = g_tx_bytes = 0;
+    drive_inputs();
+    logf_("MCU reset (%s)", why);
+}
+
+/* --- commands ----------------------------------------------------------------------- */
+
+static void print_stats(void)
+{
+    uint64_t ms = sim_ms_since_reset();
+    double hz = ms ? (double)g_loops * 1000.0 / (double)ms : 0.0;
+    double avg_us =
+        g_busy_count ? (double)g_busy_sum / (double)g_busy_count * 1e6 / F_CPU_HZ : 0.0;
+    fprintf(g_out,
+            "STATS sim_ms=%llu loops=%llu loop_hz=%.1f busy_avg_us=%.1f busy_max_us=%.1f "
+            "rx=%llu tx=%llu\n",
+            (unsigned long long)ms, (unsigned long long)g_loops, hz, avg_us,
+            (double)g_busy_max * 1e6 / F_CPU_HZ, (unsigned long long)g_rx_bytes,
+            (unsigned long long)g_tx_bytes);
+    fflush(g_out);
+}
+
+static void answer(int ok, const char *line)
+{
+    fprintf(g_out, "%s %s\n", ok ? "OK" : "ERR", line);
+    fflush(g_out);
+}
+
+/* One control line; the words of the mock board (hedra_driver.mock_board) are accepted
+ * too, and every command but "stats" is answered "OK <line>" or "ERR <line>". */
+static void command(char *line)
+{
+    int m = -1, v = -1;
+    char word[32];
+    while (*line == ' ' || *line == '\t')
+        line++;
+    size_t n = strlen(line);
+    while (n && (line[n - 1] == '\r' || line[n - 1] == ' '))
+        line[--n] = 0;
+    if (sscanf(line, "%31s", word) != 1)
+        return;
+    int args = sscanf(line, "%*s %d %d", &m, &v);
+    int motor_ok = args >= 1 && m >= 0 && m < MOTORS;
+    if (!strcmp(word, "sf") && args == 2 && motor_ok) {
+        g_sf[m] = v != 0;
+    } else if (!strcmp(word, "driver-fault") && motor_ok) {
+        g_sf[m] = 1;
+    } else if (!strcmp(word, "driver-ok") && motor_ok) {
+        g_sf[m] = 0;
+    } else if (!strcmp(word, "jam") && args == 2 && motor_ok) {
+        g_jam[m] = v != 0;
+    } else if (!strcmp(word, "stall") && motor_ok) {
+        g_jam[m] = 1;
+    } else if (!strcmp(word, "unstall") && motor_ok) {
+        g_jam[m] = 0;
+    } else if (!strcmp(word, "reset") || !strcmp(word, "reboot")) {
+        mcu_reset("command");
+        answer(1, line);
+        return;
+    } else if (!strcmp(word, "stats")) {
+        print_stats();
+        return;
+    } else if (!strcmp(word, "quit")) {
+        g_stop = 1;
+        answer(1, line);
+        return;
+    } else {
+        logf_("unknown command: %s", line);
+        answer(0, line);
+        return;
+    }
+    drive_inputs();
+    logf_("%s", line);
+    answer(1, line);
+}
+
+static int g_control = -1;
+static int g_control_is_stdin;
+static char g_cmd[256];
+static size_t g_cmd_len;
+
+static void read_control(void)
+{
+    if (g_control < 0)
+        return;
+    char buf[256];
+    ssize_t n = read(g_control, buf, sizeof buf);
+    if (n == 0) { /* EOF: with stdin as the control channel, exit (as the mock board) */
+        close(g_control);
+        g_control = -1;
+        if (g_control_is_stdin)
+            g_stop = 1;
+        return;
+    }
+    for (ssize_t i = 0; i < n; i++) {
+        if (buf[i] == '\n' || g_cmd_len == sizeof g_cmd - 1) {
+            g_cmd[g_cmd_len] = 0;
+            command(g_cmd);
+            g_cmd_len = 0;
+        } else {
+            g_cmd[g_cmd_len++] = buf[i];
+        }
+    }
+}
+
+static void scheduled_faults(void)
+{
+    uint64_t ms = sim_ms_since_reset();
+    int changed = 0;
+    for (int i = 0; i < g_event_count; i++) {
+        const struct fault_event *e = &g_events[i];
+        int want = ms >= e->at_ms && (e->dur_ms == 0 || ms < e->at_ms + e->dur_ms);
+        if (want != g_sf[e->motor]) {
+            g_sf[e->motor] = want;
+            changed = 1;
+        }
+    }
+    if (changed)
+        drive_inputs();
+}
+
+/* --- pty ---------------------------------------------------------------------------- */
+
+static int open_pty(char *path, size_t size)
+{
+    int fd = posix_openpt(O_RDWR | O_NOCTTY);
+    if (fd < 0 || grantpt(fd) < 0 || unlockpt(fd) < 0)
+        return -1;
+    const char *name = ptsname(fd);
+    if (!name)
+        return -1;
+    snprintf(path, size, "%s", name);
+    /* Raw mode now, so that nothing is echoed or translated before the client sets its own
+     * attributes. */
+    int slave = open(path, O_RDWR | O_NOCTTY);
+    if (slave >= 0) {
+        struct termios t;
+        if (tcgetattr(slave, &t) == 0) {
+            cfmakeraw(&t);
+            cfsetispeed(&t, B115200);
+            cfsetospeed(&t, B115200);
+            tcsetattr(slave, TCSANOW, &t);
+        }
+        close(slave);
+    }
+    fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK);
+    return fd;
+}
+
+/* 1 while some process has the slave open. */
+static int slave_is_open(void)
+{
+    struct pollfd p = {.fd = g_master, .events = POLLIN};
+    if (poll(&p, 1, 0) < 0)
+        return g_client_open;
+    return !(p.revents & POLLHUP);
+}
+
+static void pump_pty(void)
+{
+    /* host -> MCU */
+    uint8_t buf[512];
+    size_t room = RING - 1 - ring_count(&g_rx);
+    if (room > sizeof buf)
+        room = sizeof buf;
+    if (room > 0) {
+        ssize_t n = read(g_master, buf, room);
+        for (ssize_t i = 0; i < n; i++)
+            ring_put(&g_rx, buf[i]);
+    }
+    /* Feed the UART while its receiver is on and its fifo has room; simavr delivers the
+     * bytes at the baud rate. */
+    avr_irq_t *in = avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    while (g_xon && ring_count(&g_rx) && (g_avr->data[UCSR0B_ADDR] & (1 << RXEN0_BIT))) {
+        uint8_t b = g_rx.buf[g_rx.tail];
+        g_rx.tail = (g_rx.tail + 1) % RING;
+        g_rx_bytes++;
+        avr_raise_irq(in, b);
+    }
+    /* MCU -> host */
+    while (ring_count(&g_tx)) {
+        size_t n = g_tx.head >= g_tx.tail ? g_tx.head - g_tx.tail : RING - g_tx.tail;
+        ssize_t w = write(g_master, g_tx.buf + g_tx.tail, n);
+        if (w <= 0)
+            break;
+        g_tx.tail = (g_tx.tail + (size_t)w) % RING;
+    }
+}
+
+/* --- main --------------------------------------------------------------------------- */
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_stop = 1;
+}
+
+static void usage(void)
+{
+    fprintf(stderr,
+            "usage: hedra_simavr [--link PATH] [--realtime|--no-realtime] [--boot-ms N]\n"
+            "                    [--no-reset-on-open] [--sf-fault M@T[:D]]... [--control PATH]\n"
+            "                    [--quiet] FIRMWARE.elf\n");
+}
+
+int main(int argc, char **argv)
+{
+    const char *elf = NULL, *control = NULL;
+    int realtime = 1, reset_on_open = 1;
+    long boot_ms = 100;
+
+    /* Our own stdout carries the PTY and STATS lines; libsimavr's printf goes to stderr. */
+    int out_fd = dup(1);
+    g_out = fdopen(out_fd, "w");
+    dup2(2, 1);
+
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        if (!strcmp(a, "--link") && i + 1 < argc) {
+            snprintf(g_link, sizeof g_link, "%s", argv[++i]);
+        } else if (!strcmp(a, "--realtime")) {
+            realtime = 1;
+        } else if (!strcmp(a, "--no-realtime")) {
+            realtime = 0;
+        } else if (!strcmp(a, "--boot-ms") && i + 1 < argc) {
+            boot_ms = strtol(argv[++i], NULL, 10);
+        } else if (!strcmp(a, "--no-reset-on-open")) {
+            reset_on_open = 0;
+        } else if (!strcmp(a, "--sf-fault") && i + 1 < argc && g_event_count < 8) {
+            struct fault_event e = {0, 0, 0};
+            unsigned long long at = 0, dur = 0;
+            int n = sscanf(argv[++i], "%d@%llu:%llu", &e.motor, &at, &dur);
+            if (n < 2 || e.motor < 0 || e.motor >= MOTORS) {
+                usage();
+                return 2;
+            }
+            e.at_ms = at;
+            e.dur_ms = n == 3 ? dur : 0;
+            g_events[g_event_count++] = e;
+        } else if (!strcmp(a, "--control") && i + 1 < argc) {
+            control = argv[++i];
+        } else if (!strcmp(a, "--quiet")) {
+            g_quiet = 1;
+        } else if (a[0] == '-' && a[1]) {
+            usage();
+            return 2;
+        } else {
+            elf = a;
+        }
+    }
+    if (!elf) {
+        usage();
+        return 2;
+    }
+
+    pid_t parent = getppid();
+    prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (getppid() != parent)
+        return 0;
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+    signal(SIGHUP, on_signal);
+    signal(SIGPIPE, SIG_IGN);
+
+    elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(elf, &fw) != 0) {
+        fprintf(stderr, "hedra_simavr: cannot read %s\n", elf);
+        return 1;
+    }
+    g_avr = avr_make_mcu_by_name("atmega2560");
+    if (!g_avr) {
+        fprintf(stderr, "hedra_simavr: libsimavr has no atmega2560\n");
+        return 1;
+    }
+    avr_init(g_avr);
+    fw.frequency = F_CPU_HZ;
+    avr_load_firmware(g_avr, &fw);
+    g_avr->frequency = F_CPU_HZ;
+
+    uint32_t flags = 0;
+    avr_ioctl(g_avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+    avr_ioctl(g_avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                            on_uart_out, NULL);
+    avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                            on_xon, NULL);
+    avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                            on_xoff, NULL);
+    avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 7), on_loop_pin,
+                            NULL);
+
+    char path[256];
+    g_master = open_pty(path, sizeof path);
+    if (g_master < 0) {
+        perror("hedra_simavr: pty");
+        return 1;
+    }
+    if (g_link[0]) {
+        unlink(g_link);
+        if (symlink(path, g_link) != 0) {
+            perror("hedra_simavr: --link");
+            g_link[0] = 0;
+        }
+    }
+    if (control) {
+        g_control_is_stdin = !strcmp(control, "-");
+        g_control = g_control_is_stdin ? dup(0) : open(control, O_RDONLY | O_NONBLOCK);
+        if (g_control < 0) {
+            perror("hedra_simavr: --control");
+            return 1;
+        }
+        fcntl(g_control, F_SETFL, fcntl(g_control, F_GETFL) | O_NONBLOCK);
+    }
+
+    mcu_reset("start");
+    fprintf(g_out, "PTY %s\n", path);
+    fflush(g_out);
+    logf_("%s on %s (%s)", elf, path, realtime ? "real time" : "free running");
+
+    uint64_t wall0 = now_ns(), cycle0 = g_avr->cycle;
+    while (!g_stop) {
+        if (getppid() != parent)
+            break;
+        int open_now = slave_is_open();
+        if (open_now && !g_client_open) {
+            g_client_open = 1;
+            if (reset_on_open) {
+                /* What the client writes meanwhile waits in g_rx and reaches the UART
+                 * once the firmware has enabled its receiver. */
+                sleep_ns((uint64_t)boot_ms * 1000000ull);
+                mcu_reset("port opened");
+            }
+            wall0 = now_ns();
+            cycle0 = g_avr->cycle;
+        } else if (!open_now && g_client_open) {
+            g_client_open = 0;
+            g_tx.head = g_tx.tail = 0;
+            g_rx.head = g_rx.tail = 0;
+            logf_("port closed");
+        }
+        read_control();
+        if (!g_client_open && reset_on_open) {
+            sleep_ns(2000000); /* paused until the next open resets the MCU */
+            continue;
+        }
+
+        uint64_t until = g_avr->cycle + SERVICE_CYCLES;
+        while (g_avr->cycle < until) {
+            int state = avr_run(g_avr);
+            if (state == cpu_Done || state == cpu_Crashed) {
+                fprintf(stderr, "hedra_simavr: MCU %s at cycle %llu\n",
+                        state == cpu_Done ? "stopped" : "crashed",
+                        (unsigned long long)g_avr->cycle);
+                g_stop = 1;
+                break;
+            }
+        }
+        scheduled_faults();
+        if (g_client_open)
+            pump_pty();
+        if (realtime) {
+            uint64_t sim_ns = (g_avr->cycle - cycle0) * 1000ull / (F_CPU_HZ / 1000000u);
+            uint64_t wall = now_ns() - wall0;
+            if (sim_ns > wall + 1000000ull)
+                sleep_ns(sim_ns - wall);
+            else if (wall > sim_ns + 200000000ull) {
+                /* The host cannot keep up: re-anchor rather than run in bursts. */
+                wall0 = now_ns();
+                cycle0 = g_avr->cycle;
+            }
+        }
+    }
+    if (g_link[0])
+        unlink(g_link);
+    return 0;
+}
