@@ -1,0 +1,132 @@
+"""SerialLink against the in-process mock board over a real pty."""
+
+import time
+
+from hedra_driver import protocol as p
+from hedra_driver.link import CONNECTED, DISCONNECTED, LinkLost, SerialLink
+from hedra_driver.mock_board import MockBoard
+import pytest
+
+
+@pytest.fixture
+def board(tmp_path):
+    b = MockBoard(link=str(tmp_path / 'board')).start()
+    yield b
+    b.stop()
+
+
+def connect(link, timeout=5.0):
+    assert link.connect(timeout), link.last_error
+    return link
+
+
+def poll_until(link, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if link.poll():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_handshake_and_request(board):
+    link = connect(SerialLink(board.link))
+    assert link.state == CONNECTED
+    assert link.hello.motor_count == 4 and link.hello.protocol == 1
+    reply = link.request(p.SetTargets((0, 0, 0, 0)))
+    assert isinstance(reply, p.Status)
+    assert link.request(p.Enable(0x10)) == p.Nack(p.ENABLE, p.NACK_BAD_MOTOR)
+    assert link.nacks == 1
+    assert link.frames_sent >= 4 and link.frames_received >= 4
+    assert link.reconnects == 0
+    link.close()
+
+
+def test_wrong_protocol_refused_with_reason(tmp_path):
+    with MockBoard(link=str(tmp_path / 'b'), protocol_version=2) as board:
+        link = SerialLink(board.link)
+        assert not link.connect(0.5)
+        assert 'protocol version 2' in link.last_error and 'needs 1' in link.last_error
+        assert link.state == DISCONNECTED
+
+
+def test_open_failure_backs_off_exponentially(tmp_path):
+    t = [0.0]
+    link = SerialLink(str(tmp_path / 'nothing'), backoff_initial=0.1, backoff_max=0.4,
+                      clock=lambda: t[0])
+    delays = []
+    for _ in range(5):
+        t[0] = link.next_attempt
+        assert not link.poll()
+        delays.append(round(link.next_attempt - t[0], 6))
+    assert delays == [0.1, 0.2, 0.4, 0.4, 0.4]
+    assert 'cannot open' in link.last_error
+
+
+def test_settle_delay_does_not_block(board):
+    link = SerialLink(board.link, settle_delay=0.3)
+    start = time.monotonic()
+    assert not link.poll()  # opens, then returns at once
+    assert time.monotonic() - start < 0.1
+    assert link.state == 'CONNECTING'
+    assert poll_until(link)
+    assert time.monotonic() - start >= 0.3
+
+
+def test_silence_times_out_and_loses_link(board):
+    link = connect(SerialLink(board.link, timeout=0.03, retries=2))
+    board.silence(0.5)
+    start = time.monotonic()
+    with pytest.raises(LinkLost):
+        link.request(p.GetStatus())
+    assert time.monotonic() - start < 0.2, 'loss must be detected within 200 ms'
+    assert link.timeouts == 3 and link.state == DISCONNECTED
+    assert poll_until(link, 3.0)
+    assert link.reconnects == 1
+
+
+def test_hangup_and_come_back(board):
+    link = connect(SerialLink(board.link, backoff_initial=0.05, backoff_max=0.2))
+    board.hangup(0.5)
+    with pytest.raises(LinkLost):
+        for _ in range(20):
+            link.request(p.GetStatus())
+            time.sleep(0.01)
+    assert poll_until(link, 5.0), link.last_error
+    assert link.reconnects == 1
+    assert isinstance(link.request(p.GetStatus()), p.Status)
+
+
+def test_reboot_detected(board):
+    link = connect(SerialLink(board.link))
+    link.request(p.GetStatus())
+    time.sleep(0.05)
+    board.reboot()
+    time.sleep(0.05)
+    with pytest.raises(LinkLost, match='board reset'):
+        for _ in range(5):
+            link.request(p.GetStatus())
+    assert link.board_resets == 1
+    assert poll_until(link)
+
+
+def test_uptime_backwards_detected(board):
+    link = connect(SerialLink(board.link))
+    link.request(p.GetStatus())
+    link.last_status = p.Status(uptime_ms=10 ** 8, motors=link.last_status.motors)
+    with pytest.raises(LinkLost, match='uptime'):
+        link.request(p.GetStatus())
+
+
+def test_survives_corrupted_bytes(board):
+    link = connect(SerialLink(board.link, timeout=0.05, retries=4))
+    board.set_byte_faults(drop=0.002, corrupt=0.002)
+    ok = 0
+    for _ in range(100):
+        try:
+            if isinstance(link.request(p.GetStatus()), p.Status):
+                ok += 1
+        except LinkLost:
+            assert poll_until(link)
+    assert ok >= 90
+    assert link.crc_errors + link.timeouts > 0, 'the faults were not injected'

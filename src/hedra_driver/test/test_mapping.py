@@ -1,0 +1,131 @@
+"""Rest length <-> counts mapping and calibration validation."""
+
+import copy
+import math
+import os
+
+from hedra_driver.mapping import CalibrationError, load_calibration, parse_calibration
+from hypothesis import given, strategies as st
+import pytest
+import yaml
+
+CONFIG = os.path.join(os.path.dirname(__file__), '..', 'config', 'calibration.yaml')
+
+
+@pytest.fixture(scope='module')
+def doc():
+    with open(CONFIG, encoding='utf-8') as f:
+        return yaml.safe_load(f)
+
+
+def test_shipped_calibration_loads():
+    cal = load_calibration(CONFIG)
+    assert cal.names == ['a0', 'a1', 'a2', 'gripper']
+    assert [a.motor for a in cal.actuators] == [0, 1, 2, 3]
+    assert cal.motor_count == 4
+
+
+def test_formula_by_hand(doc):
+    a0 = parse_calibration(doc).by_name()['a0']
+    # 156 * 20 * 1 counts per pulley turn, 2 pi 6 mm of cable per turn
+    per_m = 156 * 20 / (2 * math.pi * 0.006)
+    assert a0.counts_per_metre == pytest.approx(per_m)
+    assert a0.length_to_counts(0.30) == 0
+    # winding 1 cm shortens the rest length and counts up (direction +1)
+    assert a0.length_to_counts(0.29) == round(0.01 * per_m)
+    assert a0.counts_to_length(round(0.01 * per_m)) == pytest.approx(0.29, abs=1e-5)
+
+
+def test_direction_offset_and_mode(doc):
+    d = copy.deepcopy(doc)
+    d['actuators']['a0'].update(direction=-1, zero_offset=1000, counting_mode='x4')
+    a0 = parse_calibration(d).by_name()['a0']
+    per_m = 156 * 20 * 4 / (2 * math.pi * 0.006)
+    assert a0.length_to_counts(0.29) == 1000 - round(0.01 * per_m)
+    lo, hi = a0.count_limits
+    assert lo == math.ceil(a0.length_to_counts_float(0.22) - 1e-9)
+    assert hi == math.floor(a0.length_to_counts_float(0.34) + 1e-9)
+
+
+@given(st.floats(min_value=0.22, max_value=0.34), st.sampled_from([1, -1]),
+       st.sampled_from(['x1', 'x2', 'x4']), st.integers(-5000, 5000))
+def test_round_trip(length, direction, mode, offset):
+    with open(CONFIG, encoding='utf-8') as f:
+        d = yaml.safe_load(f)
+    d['actuators']['a1'].update(direction=direction, counting_mode=mode, zero_offset=offset)
+    a = parse_calibration(d).by_name()['a1']
+    counts = a.length_to_counts(length)
+    # one count of resolution
+    assert abs(a.counts_to_length(counts) - length) <= 0.5 / a.counts_per_metre + 1e-12
+    assert a.length_to_counts(a.counts_to_length(counts)) == counts
+    lo, hi = a.count_limits
+    assert lo - 1 <= counts <= hi + 1
+
+
+def test_clamp_and_speed_and_tension(doc):
+    a = parse_calibration(doc).by_name()['a2']
+    assert a.clamp_length(0.5) == (0.34, True)
+    assert a.clamp_length(0.1) == (0.22, True)
+    assert a.clamp_length(0.3) == (0.3, False)
+    assert a.speed_to_counts(-0.03) == pytest.approx(0.03 * a.counts_per_metre)
+    assert a.counts_speed_to_length(a.counts_per_metre) == pytest.approx(-1.0)
+    assert a.tension(0.05) == 0.0
+    assert a.tension(1.05) == pytest.approx(29.0)
+
+
+def test_counts_limits_instead_of_lengths(doc):
+    d = copy.deepcopy(doc)
+    f = d['actuators']['a0']
+    del f['min_rest_length'], f['max_rest_length']
+    f.update(min_counts=-1000, max_counts=2000)
+    a = parse_calibration(d).by_name()['a0']
+    assert a.count_limits == (-1000, 2000)
+
+
+@pytest.mark.parametrize('field,value,message', [
+    ('pulley_radius', 0.0, 'actuators.a0.pulley_radius: must be > 0'),
+    ('pulley_radius', 'big', 'actuators.a0.pulley_radius: expected a number'),
+    ('counting_mode', 'x3', 'actuators.a0.counting_mode: must be x1, x2 or x4'),
+    ('direction', 0, 'actuators.a0.direction: must be +1 or -1'),
+    ('motor', 64, 'actuators.a0.motor: must be a board motor index'),
+    ('motor', 1, 'actuators.a0.motor: motor 1 is already used by a1'),
+    ('min_rest_length', 0.4, 'actuators.a0.min_rest_length: must be below max_rest_length'),
+    ('max_cable_speed', -1.0, 'actuators.a0.max_cable_speed: must be > 0'),
+    ('max_current', 100.0, 'actuators.a0.max_current: must be in'),
+    ('zero_offset', 1.5, 'actuators.a0.zero_offset: expected an integer'),
+    ('rest_length_at_zero', float('nan'), 'actuators.a0.rest_length_at_zero: must be finite'),
+    ('colour', 'red', 'actuators.a0.colour: unknown field'),
+])
+def test_validation_names_field(doc, field, value, message):
+    d = copy.deepcopy(doc)
+    if field == 'motor' and value == 1:
+        d['actuators'] = {'a1': d['actuators']['a1'], 'a0': d['actuators']['a0']}
+        d['actuators']['a0']['motor'] = 1
+        message = 'actuators.a0.motor: motor 1 is already used by a1'
+    else:
+        d['actuators']['a0'][field] = value
+    with pytest.raises(CalibrationError) as info:
+        parse_calibration(d)
+    assert str(info.value).startswith(message), str(info.value)
+
+
+def test_validation_missing_and_schema(doc, tmp_path):
+    d = copy.deepcopy(doc)
+    del d['actuators']['a0']['pulley_radius']
+    with pytest.raises(CalibrationError, match=r'^actuators.a0.pulley_radius: missing'):
+        parse_calibration(d)
+    with pytest.raises(CalibrationError, match='^schema'):
+        parse_calibration({'actuators': {}})
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('schema: [unclosed')
+    with pytest.raises(CalibrationError, match='not valid YAML'):
+        load_calibration(str(bad))
+    with pytest.raises(CalibrationError, match='cannot read'):
+        load_calibration(str(tmp_path / 'missing.yaml'))
+
+
+def test_travel_beyond_board_counts(doc):
+    d = copy.deepcopy(doc)
+    d['actuators']['a0'].update(pulley_radius=0.00001)
+    with pytest.raises(CalibrationError, match='outside the board'):
+        parse_calibration(d)
