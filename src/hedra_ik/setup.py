@@ -9,6 +9,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('bin', ['scripts/hedra-ik']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -18,6 +19,9 @@ setup(
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'hedra-ik = hedra_ik.cli:main',
+            'ik_node = hedra_ik.ik_node:main',
+        ],
     },
 )

@@ -1,0 +1,165 @@
+"""ik_node over rclpy: goals in, CableCommands out, bursts, services and parameters."""
+
+import math
+import os
+import time
+
+from geometry_msgs.msg import PoseStamped
+from hedra_msgs.msg import CableCommand
+from hedra_msgs.srv import SolveIK
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from hedra_ik.ik_node import IKNode
+
+DOMAIN = 100 + os.getpid() % 100  # keep away from other packages' node tests
+QOS_1 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                   reliability=ReliabilityPolicy.RELIABLE)
+QOS_ALL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                     reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Peer:
+    """A planner stand-in: publishes goals, records commands."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('ik_test_peer', context=context)
+        self.pub = self.node.create_publisher(PoseStamped, '/hedra/goal_pose', QOS_1)
+        self.commands = []
+        self.node.create_subscription(CableCommand, '/hedra/cable_command',
+                                      self.commands.append, QOS_ALL)
+        self.client = self.node.create_client(SolveIK, '/hedra/ik/solve')
+
+    def goal(self, z=0.75, quat=(0.0, 0.0, 0.0, 1.0), frame='hedra_base', x=0.0):
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.pose.position.x, msg.pose.position.z = float(x), float(z)
+        (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+         msg.pose.orientation.w) = quat
+        return msg
+
+
+@pytest.fixture
+def graph():
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    executor = SingleThreadedExecutor(context=context)
+    node = IKNode(context=context)
+    peer = Peer(context)
+    executor.add_node(node)
+    executor.add_node(peer.node)
+    yield node, peer, executor
+    executor.shutdown()
+    peer.node.destroy_node()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, predicate, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+        if predicate():
+            return True
+    return predicate()
+
+
+def wait_connected(executor, node, peer):
+    assert spin_until(executor, lambda: peer.pub.get_subscription_count() > 0
+                      and node._cmd_pub.get_subscription_count() > 0)
+
+
+def test_goal_in_command_out(graph):
+    node, peer, executor = graph
+    wait_connected(executor, node, peer)
+    peer.pub.publish(peer.goal(z=0.72))
+    assert spin_until(executor, lambda: len(peer.commands) >= 1)
+    cmd = peer.commands[-1]
+    assert cmd.status == CableCommand.OK, cmd.message
+    assert len(cmd.cable_names) == 45 and cmd.cable_names[0] == 'j0_s0'
+    assert len(cmd.actuator_rest_lengths) == 45
+    assert all(l0 > 0 for l0 in cmd.cable_rest_lengths)
+    assert cmd.equilibrium_residual <= 1e-9
+    assert cmd.predicted_ee_pose.position.z == pytest.approx(0.72, abs=1e-9)
+    assert cmd.goal.pose.position.z == pytest.approx(0.72)
+    assert cmd.header.frame_id == 'hedra_base'
+
+
+@pytest.mark.parametrize('kwargs, status', [
+    ({'frame': 'world'}, CableCommand.INVALID_GOAL),
+    ({'quat': (0.0, 0.0, 0.0, 0.0)}, CableCommand.INVALID_GOAL),
+    ({'z': float('nan')}, CableCommand.INVALID_GOAL),
+    ({'x': 1.0}, CableCommand.UNREACHABLE),
+])
+def test_bad_goal_status_and_no_ok(graph, kwargs, status):
+    node, peer, executor = graph
+    wait_connected(executor, node, peer)
+    peer.pub.publish(peer.goal(**kwargs))
+    assert spin_until(executor, lambda: len(peer.commands) >= 1)
+    cmd = peer.commands[-1]
+    assert cmd.status == status and cmd.message
+    assert all(c.status != CableCommand.OK for c in peer.commands)
+    if status == CableCommand.INVALID_GOAL:
+        assert len(cmd.cable_rest_lengths) == 0 and len(cmd.actuator_rest_lengths) == 0
+
+
+def test_burst_of_1000_goals_newest_wins(graph):
+    node, peer, executor = graph
+    wait_connected(executor, node, peer)
+    zs = [0.70 + 0.04 * i / 999 for i in range(1000)]
+    for i, z in enumerate(zs):
+        peer.pub.publish(peer.goal(z=z))
+        if i % 5 == 0:
+            executor.spin_once(timeout_sec=0.0)  # the node works while goals keep coming
+    last = zs[-1]
+    assert spin_until(executor, lambda: any(
+        abs(c.goal.pose.position.z - last) < 1e-12 for c in peer.commands), timeout=10.0)
+    done = len(peer.commands)
+    spin_until(executor, lambda: False, timeout=0.5)  # anything still queued would arrive
+    answered = peer.commands
+    assert len(answered) == done
+    assert abs(answered[-1].goal.pose.position.z - last) < 1e-12
+    assert answered[-1].status == CableCommand.OK
+    print(f"burst: {len(answered)} commands for 1000 goals")
+    assert len(answered) < 1000  # old goals were dropped, not queued
+    zs_answered = [c.goal.pose.position.z for c in answered]
+    assert zs_answered == sorted(zs_answered)  # never an old goal after a newer one
+
+
+def test_service_solves_without_commanding(graph):
+    node, peer, executor = graph
+    assert spin_until(executor, peer.client.service_is_ready)
+    request = SolveIK.Request(goal=peer.goal(z=0.6, x=0.1), position_only=True)
+    future = peer.client.call_async(request)
+    assert spin_until(executor, future.done)
+    cmd = future.result().command
+    assert cmd.status == CableCommand.OK, cmd.message
+    assert cmd.predicted_ee_pose.position.x == pytest.approx(0.1, abs=1e-6)
+    spin_until(executor, lambda: False, timeout=0.2)
+    assert peer.commands == []
+
+
+def test_parameters_rebuild_or_reject(graph):
+    node, peer, executor = graph
+    old = node.solver
+    result = node.set_parameters([Parameter('r', value=-1.0)])[0]
+    assert not result.successful  # out of the declared range
+    result = node.set_parameters([Parameter('module_twist', value=0.5)])[0]
+    assert not result.successful and 'profile.module_twist' in result.reason
+    assert node.solver is old
+    assert node.get_parameter('module_twist').value == pytest.approx(math.pi / 3)
+    result = node.set_parameters([Parameter('n_bodies', value=8)])[0]
+    assert result.successful
+    assert node.solver is not old and node.solver.model.n_bodies == 8
+    result = node.set_parameters([Parameter('profile', value='prototype')])[0]
+    assert result.successful, result.reason
+    assert node.solver.model.name == 'prototype' and node.solver.model.n_bodies == 6
+    assert node.get_parameter('h').value == pytest.approx(0.05148)
+    result = node.set_parameters([Parameter('profile', value='no_such_profile')])[0]
+    assert not result.successful and 'unknown profile' in result.reason
+    assert node.solver.model.name == 'prototype'
+    desc = node.describe_parameter('k_rim')
+    assert desc.description and desc.floating_point_range
