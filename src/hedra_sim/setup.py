@@ -18,6 +18,9 @@ setup(
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'hedra-sim = hedra_sim.cli:main',
+            'hedra-sim-board = hedra_sim.sim_board:main',
+        ],
     },
 )

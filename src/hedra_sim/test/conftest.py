@@ -13,7 +13,7 @@ try:
 except ImportError:  # the IK package is the single source of the robot model
     IKSolver = None
     # Without it only the linters can run; say so instead of failing at import.
-    collect_ignore_glob = ['test_mjcf.py', 'test_settle.py', 'test_sim_board*.py']
+    collect_ignore_glob = ['test_mjcf.py', 'test_settle.py', 'test_sim_*.py']
     print('hedra_sim tests: hedra_ik.solver is not importable, physics tests not collected')
 
 # paper_sim goal set (total bend deg, bend direction deg, total twist deg, contraction):

@@ -1,0 +1,217 @@
+"""
+The simulated board: the driver's board logic over motors that wind the MuJoCo cables.
+
+In-process tests drive :class:`hedra_driver.board.BoardLogic` with encoded frames on a
+simulated clock (deterministic, independent of machine load); one test runs the
+``hedra-sim-board`` executable on a real pty.
+"""
+
+import math
+import os
+import select
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip('hedra_driver.board')
+
+from conftest import shape_goal  # noqa: E402
+from hedra_driver import protocol as p  # noqa: E402
+from hedra_driver.board import BoardLogic  # noqa: E402
+from hedra_ik.kinematics import quat_to_matrix, rotation_angle  # noqa: E402
+from hedra_sim.sim_board import CableMotorPlant, SimRobot, tension_per_amp  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+class Host:
+    """Talks to a BoardLogic through encoded frames, on a simulated clock."""
+
+    def __init__(self, world, loop_hz=500):
+        self.world = world
+        self.logic = BoardLogic(world.plants, loop_hz=loop_hz, tick_hook=world.tick, now=0.0)
+        self.now = 0.0
+        self.seq = 0
+
+    def send(self, msg):
+        self.seq = (self.seq + 1) % 256
+        replies = []
+        for frame in p.FrameParser().feed(p.encode(msg, self.seq)):
+            wire = self.logic.handle(frame, self.now)
+            replies += [p.decode(f) for f in p.FrameParser(2048).feed(wire)]
+        assert len(replies) == 1
+        return replies[0]
+
+    def run(self, seconds, period=0.1):
+        """Advance the clock, polling STATUS every ``period`` s (feeds the watchdog)."""
+        status = None
+        for _ in range(int(round(seconds / period))):
+            self.now += period
+            status = self.send(p.GetStatus())
+        return status
+
+    def start(self, targets, ki=0.05):
+        n = len(self.world.plants)
+        assert isinstance(self.send(p.SetGains(p.ALL_MOTORS, 0.01, ki, 0.0, 1.0)), p.Ack)
+        assert isinstance(self.send(p.Enable(p.mask_of(range(n)))), p.Ack)
+        return self.send(p.SetTargets(tuple(targets)))
+
+
+def _targets(world, actuator_rest_lengths):
+    cal = world.calibration.by_name()
+    targets = [0] * len(world.plants)
+    for name, l0 in actuator_rest_lengths.items():
+        targets[cal[name].motor] = cal[name].length_to_counts(l0)
+    return targets
+
+
+@pytest.fixture(scope='module')
+def paper_world():
+    """Return a paper_sim simulated robot (45 motors)."""
+    return SimRobot('paper_sim')
+
+
+def test_one_motor_per_actuator(paper_world):
+    assert len(paper_world.plants) == 45
+    assert all(isinstance(pl, CableMotorPlant) for pl in paper_world.plants)
+    assert paper_world.calibration.names == paper_world.robot.actuator_names
+    proto = SimRobot('prototype')
+    assert proto.calibration.names[:3] == ['a0', 'a1', 'a2']
+    assert all(isinstance(pl, CableMotorPlant) for pl in proto.plants[:3])
+    if 'gripper' in proto.calibration.names:  # hedra_gripper installed
+        assert type(proto.plants[3]).__name__ == 'GripperPlant'
+
+
+def test_reference_holds_after_boot(paper_world):
+    """Counts 0 is the reference rest length: the upright robot stays upright."""
+    world = SimRobot('prototype')
+    host = Host(world)
+    host.start([0] * len(world.plants))
+    host.run(1.0)
+    pos, rot = world.sim.ee_pose()
+    ref = world.reference.ee_pose()
+    assert np.linalg.norm(pos - ref['position']) < 1e-4
+    assert rotation_angle(rot.T @ quat_to_matrix(ref['orientation_xyzw'])) < 1e-3
+
+
+def test_counts_wind_rest_lengths_and_tension_makes_current(paper_world, paper_solver):
+    world = SimRobot('paper_sim')
+    host = Host(world)
+    result = shape_goal(paper_solver, (45.0, 30.0, 0.0, 0.0))
+    targets = _targets(world, result.actuator_rest_lengths)
+    host.start(targets)
+    status = host.run(2.0)
+    cal = world.calibration.by_name()
+    rest = world.sim.rest_lengths()
+    tensions = world.sim.tendon_tensions()
+    tpa = tension_per_amp(world.drive)
+    driven = 0
+    for name in world.robot.actuator_names:
+        c = cal[name]
+        plant = world.plants[c.motor]
+        # Counts -> rest length through the driver's mapping (applied at the start of the
+        # last tick, so within the motion of one 2 ms tick of a motor at rest: << 1 count).
+        assert rest[name] == pytest.approx(c.counts_to_length(plant.position),
+                                           abs=0.1 / c.counts_per_metre)
+        # The board reports what the encoder counted; the target is reached.
+        assert abs(status.motors[c.motor].position - targets[c.motor]) <= 2
+        amps = status.motors[c.motor].current_ma / 1000.0
+        if host.logic.motors[c.motor].duty != 0.0:
+            # Holding against the tension: current = free + tension / tension_per_amp.
+            assert amps == pytest.approx(c.free_current + tensions[name] / tpa, abs=0.01)
+            driven += 1
+        else:
+            # Bridge off (loop exactly on target): the 156:1 gearbox holds the tension
+            # and the motor draws nothing (the driver's DCMotorPlant semantics).
+            assert amps == 0.0 and tensions[name] > 0.0
+    assert driven >= 0.8 * len(world.robot.actuator_names)
+    # Positive counts wind (shorten) the cable.
+    name = world.robot.actuator_names[0]
+    assert (rest[name] < cal[name].rest_length_at_zero) == (targets[cal[name].motor] > 0)
+
+
+def test_paper_sim_board_reaches_the_ik_pose(paper_solver):
+    world = SimRobot('paper_sim')
+    host = Host(world)
+    result = shape_goal(paper_solver, (60.0, 240.0, 20.0, 0.1))
+    host.start(_targets(world, result.actuator_rest_lengths))
+    host.run(2.5)
+    pos, rot = world.sim.ee_pose()
+    goal = result.ee_pose()
+    assert np.linalg.norm(pos - goal['position']) < 2e-3
+    assert rotation_angle(rot.T @ quat_to_matrix(goal['orientation_xyzw'])) < math.radians(1)
+    # The motors hold with the bridge off (156:1 gearbox): disabling keeps the pose.
+    host.send(p.Disable(p.mask_of(range(len(world.plants)))))
+    host.run(0.5)
+    pos2, _ = world.sim.ee_pose()
+    assert np.linalg.norm(pos2 - pos) < 2e-4
+
+
+def test_watchdog_stops_the_motors(paper_solver):
+    world = SimRobot('prototype')
+    host = Host(world)
+    host.start([0] * len(world.plants))
+    host.run(0.3)
+    host.now += 1.0  # the host goes silent past the 250 ms watchdog
+    host.logic.advance(host.now)
+    status = host.send(p.GetStatus())
+    assert status.board_flags & p.BOARD_WATCHDOG_TRIPPED
+    assert all(not (m.state & p.STATE_ENABLED) for m in status.motors)
+
+
+def _read_line(proc, timeout):
+    deadline = time.monotonic() + timeout
+    line = b''
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if ready:
+            ch = os.read(proc.stdout.fileno(), 1)
+            if not ch:
+                break
+            if ch == b'\n':
+                return line.decode()
+            line += ch
+    raise AssertionError(f'no line within {timeout} s (got {line!r})')
+
+
+def test_executable_serves_the_protocol_on_a_pty():
+    serial = pytest.importorskip('serial')
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [os.path.join(os.path.dirname(__file__), '..')] + sys.path)
+    proc = subprocess.Popen([sys.executable, '-m', 'hedra_sim.sim_board', '--profile',
+                             'prototype', '--baud', '1000000'],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+    try:
+        first = _read_line(proc, 60.0)
+        assert first.startswith('PTY '), first
+        port = serial.Serial(first.split(' ', 1)[1], 1000000, timeout=0.5)
+        parser = p.FrameParser(2048)
+
+        def ask(msg, seq):
+            port.write(p.encode(msg, seq))
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                for frame in parser.feed(port.read(port.in_waiting or 1)):
+                    if frame.seq == seq:
+                        return p.decode(frame)
+            raise AssertionError(f'no reply to {msg}')
+
+        hello = ask(p.HelloReq(), 1)
+        assert isinstance(hello, p.Hello) and hello.motor_count >= 3
+        status = ask(p.GetStatus(), 2)
+        assert isinstance(status, p.Status) and len(status.motors) == hello.motor_count
+        proc.stdin.write(b'stats\n')
+        proc.stdin.flush()
+        line = _read_line(proc, 10.0)
+        assert line.startswith('STATS ') and 'rtf=' in line
+        port.close()
+    finally:
+        proc.stdin.close()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
