@@ -57,6 +57,7 @@ void board_loop()
       g_board.loop_overruns = (g_board.loop_overruns > 0xFFFF - missed) ? 0xFFFF
                                                                         : g_board.loop_overruns + missed;
     }
+    hal_plant_step();  // the simulated motors (nothing on the real board), outside the D13 pulse
     digitalWrite(PIN_LOOP_LED, HIGH);
     control_step();
     digitalWrite(PIN_LOOP_LED, LOW);

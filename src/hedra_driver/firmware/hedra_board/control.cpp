@@ -30,6 +30,7 @@ void control_init()
     mo.max_speed = HEDRA_DEFAULT_MAX_SPEED;
     mo.max_current = HEDRA_DEFAULT_MAX_CURRENT;
     mo.current_scale = 1.0f;
+    motor_limits_changed(m);
     hal_drive(m, false, 0.0f);
   }
   g_board.watchdog_ms = HEDRA_DEFAULT_WATCHDOG_MS;
@@ -42,6 +43,14 @@ static inline uint16_t effective(uint16_t frame_value, uint16_t limit)
 {
   // A per-frame value may lower the SET_LIMITS value, never raise it.
   return (frame_value != 0 && frame_value < limit) ? frame_value : limit;
+}
+
+void motor_limits_changed(uint8_t m)
+{
+  Motor &mo = g_motor[m];
+  mo.speed_step = effective(mo.frame_speed, mo.max_speed) * kDt;
+  mo.eff_current = effective(mo.frame_current, mo.max_current);
+  mo.inv_current = mo.eff_current ? 1.0f / mo.eff_current : 0.0f;
 }
 
 void motor_gains_changed(uint8_t m)
@@ -174,7 +183,7 @@ static void regulate(uint8_t m)
 {
   Motor &mo = g_motor[m];
   // Speed limit: slew the setpoint toward the target.
-  const float max_step = effective(mo.frame_speed, mo.max_speed) * kDt;
+  const float max_step = mo.speed_step;
   const float to_go = (float)mo.target - mo.setpoint;
   if (to_go > max_step) {
     mo.setpoint += max_step;
@@ -197,7 +206,9 @@ static void regulate(uint8_t m)
   } else {
     integral = 0.0f;
   }
-  float u = mo.kp * e + mo.ki * integral + mo.kd * de;
+  float u = mo.kp * e;  // the unused terms cost nothing (AVR floats are slow)
+  if (mo.ki > 0.0f) u += mo.ki * integral;
+  if (mo.kd > 0.0f) u += mo.kd * de;
   bool saturated = false;
   if (u >= 1.0f || u <= -1.0f) {
     saturated = true;
@@ -207,18 +218,17 @@ static void regulate(uint8_t m)
   }
   mo.integral = integral;
 
-  // Current limit: scale the duty down while the current exceeds max_current.
-  const uint16_t max_current = effective(mo.frame_current, mo.max_current);
-  if (mo.current_ma > max_current) {
-    // Proportional to the relative excess (division only while over the limit).
-    const float excess = (float)(mo.current_ma - max_current) / (float)max_current;
-    mo.current_scale -= 0.05f * excess;
-    if (mo.current_scale < 0.0f) mo.current_scale = 0.0f;
+  // Current limit: an integral controller on the duty scale holds the current at 90 % of
+  // max_current at most (so that a limited motor does not sit at the OVERCURRENT threshold).
+  const uint16_t max_current = mo.eff_current;
+  if (max_current == 0) {
+    mo.current_scale = 0.0f;  // a 0 mA limit allows no drive
   } else {
-    mo.current_scale += 0.01f;
+    mo.current_scale += 0.05f * (0.9f - (float)mo.current_ma * mo.inv_current);
     if (mo.current_scale > 1.0f) mo.current_scale = 1.0f;
+    if (mo.current_scale < 0.0f) mo.current_scale = 0.0f;
   }
-  mo.duty = max_current == 0 ? 0.0f : u * mo.current_scale;  // a 0 mA limit allows no drive
+  mo.duty = u * mo.current_scale;
 
   // Fault timers.
   if (mo.current_ma > max_current) {
@@ -246,7 +256,6 @@ static void regulate(uint8_t m)
 
 void control_step()
 {
-  hal_plant_step();
   const uint8_t vi = s_vel_index;
   s_vel_index = (uint8_t)((vi + 1) % HEDRA_VEL_WINDOW);
   for (uint8_t m = 0; m < HEDRA_MOTOR_COUNT; m++) {

@@ -26,6 +26,10 @@ struct Motor {
   // Command.
   int32_t target;
   uint16_t frame_speed, frame_current;  // per-SET_TARGETS overrides, 0 = use limits
+  // Effective limits (motor_limits_changed): setpoint step per period, current and 1/current.
+  float speed_step;
+  uint16_t eff_current;
+  float inv_current;
   bool enabled;
   uint8_t faults;
   // Loop state.
@@ -73,6 +77,8 @@ void motor_clear_faults(uint8_t m);
 void motor_zero(uint8_t m);
 // After kp/ki/kd/i_limit changed: recomputes the integrator bound, resets the integrator.
 void motor_gains_changed(uint8_t m);
+// After max_speed/max_current or the per-frame overrides changed.
+void motor_limits_changed(uint8_t m);
 uint8_t motor_state_bits(uint8_t m);
 uint8_t board_flags();
 

@@ -18,7 +18,7 @@ void hal_drive(uint8_t m, bool on, float duty);
 bool hal_sf_asserted(uint8_t m);
 // Motor current from the FB pin, mA.
 uint16_t hal_current_ma(uint8_t m);
-// Called once per loop period before the control step: advances the simulated plant
+// Called once per loop period before the control step (outside the D13 timing pulse): advances the simulated plant
 // (no-op on the real board).
 void hal_plant_step();
 

@@ -26,7 +26,6 @@ static const float kTau = 0.015f;          // s
 static const float kFrictionMa = 20.0f;     // Coulomb
 static const float kViscousMa = 130.0f;     // at kFreeSpeed
 static const float kDt = 1.0f / HEDRA_LOOP_HZ;
-static const float kInvFreeSpeed = 1.0f / kFreeSpeed;  // AVR float division is slow
 
 struct Plant {
   bool on;
@@ -81,10 +80,18 @@ static void step_motor(uint8_t m)
 {
   Plant &p = s_plant[m];
   const bool jammed = digitalRead(PIN_SIM_JAM[m]) == LOW;
-  const float accel_per_ma = kFreeSpeed / (kTau * kStallMa);  // counts/s^2 per mA
-  p.current = p.on ? kStallMa * (p.duty - p.speed * kInvFreeSpeed) : 0.0f;
-  // Net torque (as motor current) after viscous and Coulomb friction.
-  float drive = p.current - kViscousMa * kInvFreeSpeed * p.speed;
+  // Constants folded so that each step costs few AVR float operations.
+  static const float kStallPerSpeed = kStallMa / kFreeSpeed;            // mA per count/s
+  static const float kLossPerSpeed = (kStallMa + kViscousMa) / kFreeSpeed;
+  static const float kSpeedPerMa = kFreeSpeed / (kTau * kStallMa) * kDt;  // (count/s) per mA
+  float drive;  // net torque as motor current after viscous and Coulomb friction
+  if (p.on) {
+    p.current = kStallMa * p.duty - kStallPerSpeed * p.speed;
+    drive = kStallMa * p.duty - kLossPerSpeed * p.speed;
+  } else {
+    p.current = 0.0f;
+    drive = -(kLossPerSpeed - kStallPerSpeed) * p.speed;
+  }
   if (p.speed > 0.0f) {
     drive -= kFrictionMa;
   } else if (p.speed < 0.0f) {
@@ -97,7 +104,7 @@ static void step_motor(uint8_t m)
     drive = 0.0f;  // static friction holds the shaft
   }
   const float old = p.speed;
-  p.speed += accel_per_ma * drive * kDt;
+  p.speed += kSpeedPerMa * drive;
   // Friction stops the shaft, it never reverses it.
   if ((old > 0.0f && p.speed < 0.0f) || (old < 0.0f && p.speed > 0.0f)) p.speed = 0.0f;
   if (jammed) p.speed = 0.0f;

@@ -137,6 +137,7 @@ static uint8_t handle_set_targets(uint8_t seq, const uint8_t *p, uint16_t len)
     mo.target = (int32_t)get_u32(t + 4 * m);
     mo.frame_speed = speeds ? get_u16(s + 2 * m) : 0;
     mo.frame_current = currents ? get_u16(c + 2 * m) : 0;
+    motor_limits_changed(m);
   }
   send_status(seq);
   return 0;
@@ -211,6 +212,7 @@ static uint8_t handle_set_limits(uint8_t seq, const uint8_t *p, uint16_t len)
     mo.max_pos = hi;
     mo.max_speed = speed;
     mo.max_current = current;
+    motor_limits_changed(m);
     // The board never moves past a travel limit: pull a stored target inside.
     if (mo.target < lo) mo.target = lo;
     if (mo.target > hi) mo.target = hi;
