@@ -22,7 +22,12 @@ While closing, the command leads the measured aperture by at most
 ``closing_lead`` (never past the goal), so that a blocked finger never leaves the
 motor's position loop with a large error (the board would latch a STALL fault
 after 500 ms of saturated output).  After a stall the command stays
-``hold_squeeze`` inside the stall aperture, which keeps squeezing the object.
+``hold_squeeze`` inside the stall aperture, which keeps squeezing the object, and
+while it holds an object the command backs off (opens at ``hold_backoff_speed``)
+whenever the low-passed tension exceeds the goal's ``max_effort``, and creeps back
+toward the squeeze when the tension falls below ``hold_release_fraction`` of it:
+``max_effort`` is respected by the behaviour itself, not only by the board's
+current limit.
 
 States are numbered as ``hedra_msgs/GripperState.STATE_*``.
 """
@@ -59,6 +64,9 @@ class BehaviourConfig:
     allow_stalling: bool = True
     closing_lead: float = 0.0015             # m of aperture ahead of the measurement
     hold_squeeze: float = 0.0015             # m of aperture inside the stall point
+    hold_backoff_speed: float = 0.01         # m/s of aperture while over max_effort
+    hold_release_fraction: float = 0.8       # of max_effort: below it, squeeze again
+    effort_time_constant: float = 0.05       # s, low-pass of the tension while holding
     goal_timeout: float = 10.0               # s
     velocity_time_constant: float = 0.03     # s, low-pass of the aperture speed
     open_aperture: float = 0.045             # m, fully open (from the model)
@@ -68,12 +76,15 @@ class BehaviourConfig:
         """Raise ValueError on a negative or inconsistent setting."""
         for name in ('goal_tolerance', 'stall_velocity_threshold', 'stall_timeout',
                      'stall_effort_threshold', 'closing_lead', 'hold_squeeze',
+                     'hold_backoff_speed', 'effort_time_constant',
                      'goal_timeout', 'velocity_time_constant'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value}')
         if not 0.0 < self.stall_effort_fraction <= 1.0:
             raise ValueError('stall_effort_fraction must be in (0, 1]')
+        if not 0.0 <= self.hold_release_fraction < 1.0:
+            raise ValueError('hold_release_fraction must be in [0, 1)')
         if not self.closed_aperture < self.open_aperture:
             raise ValueError('closed_aperture must be below open_aperture')
 
@@ -83,8 +94,8 @@ class Measurement:
     """One sample of the gripper as the driver reports it."""
 
     t: float                 # s, monotonic time of the sample
-    aperture: float          # m
-    effort: float            # N, cable tension
+    aperture: float          # m (may be NaN when not ok: no data)
+    effort: float            # N, cable tension (may be NaN when not ok)
     ok: bool = True          # driver enabled, no fault, data fresh
     reason: str = ''         # why not ok
 
@@ -133,10 +144,13 @@ class GraspBehaviour:
         self._command = math.nan
         self._had_object = False
         self._last = None
+        self._dt = 0.0
         self._velocity = 0.0
         self._stall_since = None
         self._stalled = False
         self._reached = False
+        self._hold = None           # (squeeze command, max_effort) while holding an object
+        self._effort = 0.0          # low-passed tension
 
     # -- goals -----------------------------------------------------------------------
     @property
@@ -159,6 +173,7 @@ class GraspBehaviour:
         target = min(max(target, cfg.closed_aperture), cfg.open_aperture)
         aperture = self._last.aperture if self._last else cfg.open_aperture
         self._goal = (target, float(max_effort), target < aperture, t)
+        self._hold = None
         self._stall_since = None
         self._stalled = False
         self._reached = False
@@ -178,18 +193,31 @@ class GraspBehaviour:
     def update(self, m):
         """Advance with one measurement; return an ``Output``."""
         result = None
-        self._estimate_velocity(m)
         if not m.ok:
             if self._goal is not None:
                 result = self._finish(ABORTED, m.reason or 'driver not ready')
-            self.state = FAULT
+            self.state = FAULT if self._last is not None else UNKNOWN
             self._command = math.nan
+            self._hold = None  # never re-squeeze by itself after a fault
             return self._output(m, result)
+        self._estimate_velocity(m)
         if self.state in (UNKNOWN, FAULT) and self._goal is None:
             self.state = self._idle_state()
         if self._goal is not None:
             result = self._step_goal(m)
+        elif self._hold is not None and self.state == STALLED:
+            self._step_hold(m)
         return self._output(m, result)
+
+    def _step_hold(self, m):
+        """Keep the squeeze on a held object within max_effort (module docstring)."""
+        squeeze, max_effort = self._hold
+        dt = min(self._dt, 0.1)  # a gap in the data is not a licence to jump
+        if self._effort > max_effort:
+            self._command = min(self._command + self.config.hold_backoff_speed * dt,
+                                self.config.open_aperture)
+        elif self._effort < self.config.hold_release_fraction * max_effort:
+            self._command = max(self._command - self.config.hold_backoff_speed * dt, squeeze)
 
     def _step_goal(self, m):
         cfg = self.config
@@ -215,6 +243,7 @@ class GraspBehaviour:
             self._stalled = True
             if cfg.allow_stalling:
                 self._command = max(target, m.aperture - cfg.hold_squeeze)
+                self._hold = (self._command, max_effort)
                 self._had_object = True
                 result = self._finish(SUCCEEDED, '')
             else:
@@ -246,13 +275,18 @@ class GraspBehaviour:
     def _estimate_velocity(self, m):
         last = self._last
         self._last = m
+        self._dt = 0.0
         if last is None or not m.t > last.t:
+            self._effort = m.effort if last is None else self._effort
             return
-        dt = m.t - last.t
+        dt = self._dt = m.t - last.t
         raw = (m.aperture - last.aperture) / dt
         tau = self.config.velocity_time_constant
         alpha = 1.0 if tau <= 0.0 else min(1.0, dt / tau)
         self._velocity += alpha * (raw - self._velocity)
+        tau = self.config.effort_time_constant
+        alpha = 1.0 if tau <= 0.0 else min(1.0, dt / tau)
+        self._effort += alpha * (m.effort - self._effort)
 
     def _idle_state(self):
         if self._last is None:
@@ -271,8 +305,9 @@ class GraspBehaviour:
         return GraspResult(outcome, position, effort, self._stalled, self._reached, message)
 
     def _output(self, m, result):
-        return Output(state=self.state, command=self._command, position=m.aperture,
-                      effort=m.effort, stalled=self._stalled, reached_goal=self._reached,
+        last = self._last or m
+        return Output(state=self.state, command=self._command, position=last.aperture,
+                      effort=last.effort, stalled=self._stalled, reached_goal=self._reached,
                       object_detected=self.state == STALLED, result=result)
 
     @property

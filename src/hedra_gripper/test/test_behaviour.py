@@ -176,3 +176,23 @@ def test_invalid_config_rejected():
         make(stall_timeout=-1.0)
     with pytest.raises(ValueError):
         make(open_aperture=0.0, closed_aperture=0.01)
+
+
+def test_hold_backs_off_above_max_effort_and_squeezes_again_below():
+    b = make(effort_time_constant=0.0)
+    trace(b, 0.0, [0.030], [0.0])
+    b.start(0.0, 0.0, 6.0)
+    outs = trace(b, 0.01, [0.030] * 60, [5.5] * 60)  # 0.9 * 6 N: stall on max_effort
+    i, res = first_result(outs)
+    assert res.stalled
+    squeeze = outs[i].command
+    over = trace(b, 0.61, [0.030] * 20, [9.0] * 20)  # the board overshoots: back off
+    assert over[-1].command == pytest.approx(squeeze + 20 * DT * 0.01)
+    assert all(o.state == bh.STALLED for o in over)
+    mid = trace(b, 0.81, [0.030] * 20, [5.5] * 20)   # within the band: hold still
+    assert mid[-1].command == pytest.approx(over[-1].command)
+    under = trace(b, 1.01, [0.030] * 200, [2.0] * 200)  # too little: squeeze back
+    assert under[-1].command == pytest.approx(squeeze)
+    fault = trace(b, 3.01, [0.030], [2.0], ok=False, reason='x')[0]
+    assert math.isnan(fault.command)
+    assert math.isnan(trace(b, 3.02, [0.030] * 5, [2.0] * 5)[-1].command)  # no re-squeeze
