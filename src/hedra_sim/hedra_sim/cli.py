@@ -75,6 +75,12 @@ def _check(args):
     except (OSError, ValueError) as exc:
         print(f'hedra-sim check: {exc}', file=sys.stderr)
         return EXIT_USAGE
+    if args.as_built and any(d.get('solution') and not any(
+            'as_built_rest_length' in c for c in d['model']['cables']) and
+            len(d['model']['actuators']) < len(d['model']['cables']) for d in docs):
+        print('hedra-sim check: --as-built needs as_built_rest_length on the passive cables',
+              file=sys.stderr)
+        return EXIT_USAGE
     sims = {}
     reports = []
     for doc in docs:
@@ -92,7 +98,8 @@ def _check(args):
         reports.append(check_document(doc, from_reference=args.from_reference,
                                       tol_m=args.tol_mm / 1000.0,
                                       tol_rad=math.radians(args.tol_deg),
-                                      sim=sim, max_time=args.max_time))
+                                      sim=sim, max_time=args.max_time,
+                                      as_built=args.as_built))
     if args.json:
         json.dump(reports if is_list else reports[0], sys.stdout, indent=1)
         print()
@@ -125,6 +132,9 @@ def build_parser():
     check.add_argument('solution', help='hedra.solution/1 JSON file (one or a list), - = stdin')
     check.add_argument('--from-reference', action='store_true',
                        help='start from the reference configuration, not the predicted poses')
+    check.add_argument('--as-built', action='store_true',
+                       help='keep passive cables at their as-built rest lengths (only the '
+                       'actuators follow the document, as on the real robot)')
     check.add_argument('--json', action='store_true', help='print hedra.settle/1 reports')
     check.add_argument('--tol-mm', type=float, default=2.0, help='position tolerance, mm')
     check.add_argument('--tol-deg', type=float, default=1.0, help='orientation tolerance, deg')

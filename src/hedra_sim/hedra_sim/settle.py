@@ -162,8 +162,26 @@ def settle(sim, max_time=MAX_TIME, speed_tol=SPEED_TOL, angular_tol=ANGULAR_SPEE
     return False, sim.data.time - start, steps, speeds
 
 
+def as_built_rest_lengths(doc):
+    """
+    Return ``{cable: as-built rest length}`` of a document's passive cables.
+
+    :raises ValueError: when a passive cable carries no ``as_built_rest_length``
+    """
+    actuated = {c for a in doc['model']['actuators'] for c in a['route']}
+    out = {}
+    for cable in doc['model']['cables']:
+        if cable['name'] in actuated:
+            continue
+        if cable.get('as_built_rest_length') is None:
+            raise ValueError(f'model.cables.{cable["name"]}: passive cable without '
+                             'as_built_rest_length')
+        out[cable['name']] = float(cable['as_built_rest_length'])
+    return out
+
+
 def check_document(doc, from_reference=False, tol_m=DEFAULT_TOL_M, tol_rad=DEFAULT_TOL_RAD,
-                   sim=None, profile=None, max_time=MAX_TIME, zeta=1.0):
+                   sim=None, profile=None, max_time=MAX_TIME, zeta=1.0, as_built=False):
     """
     Settle a solution document in the physics and report how far it moved.
 
@@ -179,12 +197,15 @@ def check_document(doc, from_reference=False, tol_m=DEFAULT_TOL_M, tol_rad=DEFAU
     :param profile: see :func:`robot_from_document`
     :param max_time: longest simulated settle, s
     :param zeta: damping ratio for the slowest mode (see :meth:`HedraSim.tune_body_damping`)
+    :param as_built: keep every passive cable at its as-built rest length (what the real
+        robot does: only the actuators move) instead of the document's rest length
     :return: a ``hedra.settle/1`` report dict
     """
     wall = time.perf_counter()
     report = {'schema': SCHEMA, 'profile': doc.get('profile'), 'goal': doc.get('goal'),
               'ik_code': (doc.get('status') or {}).get('code'),
               'start': 'reference' if from_reference else 'predicted',
+              'passive_cables': 'as_built' if as_built else 'document',
               'tolerance': {'position_m': tol_m, 'angle_rad': tol_rad},
               'ok': False, 'reasons': []}
     solution = doc.get('solution')
@@ -193,7 +214,10 @@ def check_document(doc, from_reference=False, tol_m=DEFAULT_TOL_M, tol_rad=DEFAU
         return report
     if sim is None:
         sim = HedraSim(robot_from_document(doc, profile))
-    sim.set_rest_lengths(solution['rest_lengths'], solution.get('actuator_rest_lengths'))
+    rest = dict(solution['rest_lengths'])
+    if as_built:
+        rest.update(as_built_rest_lengths(doc))
+    sim.set_rest_lengths(rest, solution.get('actuator_rest_lengths'))
     sim.set_body_poses_xyzw(solution['body_poses'])
     freqs = sim.natural_frequencies()
     omega = sim.tune_body_damping(zeta)
@@ -218,6 +242,8 @@ def check_document(doc, from_reference=False, tol_m=DEFAULT_TOL_M, tol_rad=DEFAU
         'settled': settled, 'sim_time_s': sim_time, 'steps': steps,
         'wall_time_s': time.perf_counter() - wall, 'timestep_s': sim.timestep,
         'final_speed': {'linear_m_s': speeds[0], 'angular_rad_s': speeds[1]},
+        # At the predicted poses with the applied rest lengths (an equilibrium unless
+        # as_built); negative: the stiffness has a negative eigenvalue there.
         'lowest_natural_frequency_rad_s': float(freqs[0]),
         'damped_frequency_rad_s': omega,
         'bodies': bodies,
@@ -232,7 +258,7 @@ def check_document(doc, from_reference=False, tol_m=DEFAULT_TOL_M, tol_rad=DEFAU
         'slack': [name for name, f in tensions.items() if f <= 0.0],
     })
     reasons = report['reasons']
-    if freqs[0] < -1e-5 * abs(freqs[-1]):
+    if not as_built and freqs[0] < -1e-5 * abs(freqs[-1]):
         reasons.append(f'predicted equilibrium is unstable (stiffness eigenvalue '
                        f'{freqs[0]:.3g} rad/s)')
     if not settled:

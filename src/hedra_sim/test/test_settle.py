@@ -135,3 +135,41 @@ def test_cli_mjcf_compiles(tmp_path):
     import mujoco
     model = mujoco.MjModel.from_xml_path(str(out))
     assert model.ntendon == 33
+
+
+def test_ik_cli_solutions_check_through_both_clis(tmp_path, capsys, paper_solver):
+    """hedra-ik solve --goals FILE --json | hedra-sim check, for every goal of the set."""
+    ik_cli = pytest.importorskip('hedra_ik.cli')
+    from hedra_ik.kinematics import matrix_to_quat, shape_configuration
+    goals = []
+    for bend, direction, twist, c in PAPER_SHAPES:
+        config = shape_configuration(paper_solver.model, math.radians(bend),
+                                     math.radians(direction), math.radians(twist), c)
+        goals.append({'position': config.ee_position.tolist(),
+                      'orientation_xyzw': matrix_to_quat(config.ee_rotation).tolist()})
+    goals_path = _write(tmp_path, 'goals.json', goals)
+    capsys.readouterr()
+    assert ik_cli.main(['solve', '--profile', 'paper_sim', '--goals', goals_path,
+                        '--json']) == 0
+    solutions = _write(tmp_path, 'solutions.json', json.loads(capsys.readouterr().out))
+    for extra in ([], ['--from-reference']):
+        assert cli.main(['check', solutions, '--json'] + extra) == 0
+        reports = json.loads(capsys.readouterr().out)
+        assert len(reports) == len(PAPER_SHAPES)
+        for report in reports:
+            assert report['ee']['error_vs_goal']['position_m'] <= TOL_M
+            assert report['ee']['error_vs_goal']['angle_rad'] <= TOL_RAD
+
+
+def test_prototype_as_built_passive_cables_limit_the_reach(proto_solver):
+    """With passive cables at their as-built lengths only the reference is held exactly."""
+    upright = shape_goal(proto_solver, (0.0, 0.0, 0.0, 0.0)).to_document()
+    bent = shape_goal(proto_solver, (20.0, 0.0, 0.0, 0.0)).to_document()
+    sim = HedraSim(robot_from_document(upright))
+    assert check_document(upright, sim=sim, as_built=True)['ok']
+    assert check_document(bent, sim=sim)['ok']  # the IK's own passive lengths: reached
+    report = check_document(bent, sim=sim, as_built=True)
+    assert report['settled'] and report['passive_cables'] == 'as_built'
+    # The three actuators (K_a = 2000 N/m) cannot bend the stiffer passive network.
+    assert report['ee']['error_vs_goal']['angle_rad'] > math.radians(10.0)
+    assert not report['ok']

@@ -1,0 +1,215 @@
+#!/usr/bin/env python3
+"""
+hedra_sim benchmark: real-time factor, settle time per check, and the settle error table.
+
+    python bench/sim_bench.py [--seconds 5] [--pty-seconds 5] [--markdown]
+
+1. Real-time factor for N = 6 (paper_sim: 45 motors; prototype: 3 + gripper):
+   - physics only (mj_step at the board's time step);
+   - capacity: the driver's BoardLogic with the simulated motors and the physics in its
+     loop, run as fast as it goes on a simulated clock (sim seconds / wall seconds);
+   - achieved: the real ``hedra-sim-board`` pieces (MockBoard on a pty, paced at 1 Mbaud,
+     wall clock) with a host polling STATUS at 50 Hz over pyserial.
+2. ``hedra-sim check`` on the IK's solutions of the paper_sim goal set, from the predicted
+   poses and from the reference: settle time (simulated, wall) and error table.
+3. prototype with passive cables at their as-built rest lengths (what the real robot does).
+"""
+
+import argparse
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, '..', 'src', 'hedra_sim'))
+
+from hedra_driver import protocol as p  # noqa: E402
+from hedra_driver.board import BoardLogic  # noqa: E402
+from hedra_driver.mock_board import MockBoard  # noqa: E402
+from hedra_ik.solver import IKSolver  # noqa: E402
+from hedra_sim.mjcf import HedraSim  # noqa: E402
+from hedra_sim.settle import check_document, robot_from_document  # noqa: E402
+from hedra_sim.sim_board import COUNTS_PER_REV, SimRobot  # noqa: E402
+
+PAPER_SHAPES = (
+    [(0.0, 0.0, 0.0, 0.0)]
+    + [(bend, direction, 0.0, 0.0) for bend in (45.0, 90.0)
+       for direction in (0.0, 60.0, 120.0, 180.0, 240.0, 300.0)]
+    + [(0.0, 0.0, twist, 0.0) for twist in (-30.0, 30.0)]
+    + [(0.0, 0.0, 0.0, c) for c in (0.15, 0.3)]
+    + [(60.0, 30.0, 30.0, 0.2), (75.0, 210.0, -30.0, 0.1), (90.0, 330.0, 15.0, 0.3)]
+)
+PROTO_SHAPES = [(0.0, 0.0, 0.0, 0.0), (10.0, 0.0, 0.0, 0.0), (20.0, 0.0, 0.0, 0.0),
+                (45.0, 0.0, 0.0, 0.0), (20.0, 90.0, 0.0, 0.0), (0.0, 0.0, 10.0, 0.0),
+                (0.0, 0.0, 30.0, 0.0), (0.0, 0.0, 0.0, 0.05), (0.0, 0.0, 0.0, 0.3)]
+
+
+def machine():
+    """Return a one-line machine description."""
+    model = 'unknown CPU'
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as stream:
+            for line in stream:
+                if line.startswith('model name'):
+                    model = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import mujoco
+    load = os.getloadavg()
+    return (f'{os.cpu_count()} x "{model}", Python {platform.python_version()}, '
+            f'mujoco {mujoco.__version__}, load average {load[0]:.2f} {load[1]:.2f} '
+            f'{load[2]:.2f} at start')
+
+
+def shape(solver, s):
+    """Return the IK result of a (bend, direction, twist deg, contraction) shape."""
+    return solver.solve_shape(math.radians(s[0]), math.radians(s[1]), math.radians(s[2]),
+                              s[3])
+
+
+def rtf_physics(profile, seconds):
+    """Return physics-only sim seconds per wall second at the board's step."""
+    world = SimRobot(profile)
+    steps = int(seconds / world.sim.timestep)
+    start = time.perf_counter()
+    world.sim.step(steps)
+    return steps * world.sim.timestep / (time.perf_counter() - start), world.sim.timestep
+
+
+def rtf_capacity(profile, seconds, loop_hz=500):
+    """Return BoardLogic + plants + physics sim seconds per wall second (no I/O)."""
+    world = SimRobot(profile)
+    logic = BoardLogic(world.plants, loop_hz=loop_hz, tick_hook=world.tick, now=0.0)
+    parser = p.FrameParser()
+    for msg in (p.SetGains(p.ALL_MOTORS, 0.01, 0.05, 0.0, 1.0),
+                p.Enable(p.mask_of(range(len(world.plants))))):
+        for frame in parser.feed(p.encode(msg, 1)):
+            logic.handle(frame, 0.0)
+    start = time.perf_counter()
+    now = 0.0
+    while now < seconds:
+        now += 0.1
+        for frame in parser.feed(p.encode(p.GetStatus(), 2)):
+            logic.handle(frame, now)
+    return now / (time.perf_counter() - start)
+
+
+def rtf_achieved(profile, seconds, loop_hz=500, baud=1000000, poll_hz=50.0):
+    """Return (achieved RTF, STATUS replies per second) of the pty board under a host."""
+    import serial
+    world = SimRobot(profile)
+    board = MockBoard(plants=world.plants, baud=baud, counts_per_rev=COUNTS_PER_REV,
+                      loop_hz=loop_hz, tick_hook=world.tick)
+    board.start()
+    replies = 0
+    try:
+        port = serial.Serial(board.path, baud, timeout=0.05)
+        parser = p.FrameParser(2048)
+        seq = 0
+        start = time.monotonic()
+        next_poll = start
+        while time.monotonic() - start < seconds:
+            if time.monotonic() >= next_poll:
+                seq = (seq + 1) % 256
+                port.write(p.encode(p.GetStatus(), seq))
+                next_poll += 1.0 / poll_hz
+            for frame in parser.feed(port.read(port.in_waiting or 1)):
+                if frame.type == p.STATUS:
+                    replies += 1
+        rate = replies / (time.monotonic() - start)
+        port.close()
+    finally:
+        board.stop()
+    return world.real_time_factor(), rate
+
+
+def check_table(profile, shapes, as_built=False):
+    """Return rows (shape, code, report predicted, report reference) of settle checks."""
+    solver = IKSolver(profile)
+    rows = []
+    sim = None
+    for s in shapes:
+        doc = shape(solver, s).to_document()
+        if sim is None:
+            sim = HedraSim(robot_from_document(doc))
+        pred = check_document(doc, sim=sim, as_built=as_built)
+        ref = check_document(doc, from_reference=True, sim=sim, as_built=as_built)
+        rows.append((s, doc['status']['code'], pred, ref))
+    return rows
+
+
+def _err(report, key):
+    e = report['ee'][key]
+    return f'{e["position_m"] * 1000:.4f} mm / {math.degrees(e["angle_rad"]):.4f}°'
+
+
+def print_table(rows, title):
+    """Print a markdown error table."""
+    print(f'\n{title}\n')
+    print('| bend° | dir° | twist° | c | IK | from predicted: ee vs goal | settle s (sim/wall) '
+          '| from reference: ee vs goal | settle s (sim/wall) | ok |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    for s, code, pred, ref in rows:
+        print(f'| {s[0]:g} | {s[1]:g} | {s[2]:g} | {s[3]:g} | {code} '
+              f'| {_err(pred, "error_vs_goal")} '
+              f'| {pred["sim_time_s"]:.2f} / {pred["wall_time_s"]:.2f} '
+              f'| {_err(ref, "error_vs_goal")} '
+              f'| {ref["sim_time_s"]:.2f} / {ref["wall_time_s"]:.2f} '
+              f'| {"yes" if pred["ok"] and ref["ok"] else "no"} |')
+
+
+def summary(rows):
+    """Print settle-time and worst-error summaries."""
+    for i, start in ((2, 'predicted'), (3, 'reference')):
+        reports = [r[i] for r in rows]
+        wall = [r['wall_time_s'] for r in reports]
+        sim = [r['sim_time_s'] for r in reports]
+        worst_m = max(r['ee']['error_vs_goal']['position_m'] for r in reports)
+        worst_r = max(r['ee']['error_vs_goal']['angle_rad'] for r in reports)
+        print(f'- from {start}: settle per check sim {statistics.mean(sim):.2f} s mean / '
+              f'{max(sim):.2f} s max, wall {statistics.mean(wall):.3f} s mean / '
+              f'{max(wall):.3f} s max; worst ee error vs goal {worst_m * 1000:.4f} mm, '
+              f'{math.degrees(worst_r):.4f}°; {sum(r["ok"] for r in reports)}/{len(reports)}'
+              ' within 2 mm / 1°')
+
+
+def main():
+    """Run the benchmark and print markdown."""
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    ap.add_argument('--seconds', type=float, default=5.0, help='simulated s per RTF run')
+    ap.add_argument('--pty-seconds', type=float, default=5.0, help='wall s of the pty run')
+    args = ap.parse_args()
+    print(f'Machine: {machine()}')
+    print('\nReal-time factor (N = 6), simulated seconds per wall second:\n')
+    print('| profile | motors | time step | physics only | capacity (BoardLogic + motors '
+          '+ physics, 500 Hz loop) | achieved on the pty (1 Mbaud, STATUS at 50 Hz) |')
+    print('|---|---|---|---|---|---|')
+    for profile in ('paper_sim', 'prototype'):
+        phys, dt = rtf_physics(profile, args.seconds)
+        cap = rtf_capacity(profile, args.seconds)
+        ach, rate = rtf_achieved(profile, args.pty_seconds)
+        motors = len(SimRobot(profile).plants)
+        print(f'| {profile} | {motors} | {dt * 1e6:.1f} µs | {phys:.2f} | {cap:.2f} | '
+              f'{ach:.3f} ({rate:.1f} STATUS/s) |')
+    rows = check_table('paper_sim', PAPER_SHAPES)
+    print_table(rows, 'paper_sim: `hedra-sim check` on the IK solutions (document rest lengths '
+                'for every cable), tolerance 2 mm / 1°:')
+    print()
+    summary(rows)
+    rows = check_table('prototype', PROTO_SHAPES, as_built=True)
+    print_table(rows, 'prototype, `hedra-sim check --as-built` (passive cables at their '
+                'as-built rest lengths, only a0 a1 a2 follow the IK):')
+    print()
+    summary(rows)
+    return 0
+
+
+if __name__ == '__main__':
+    np.set_printoptions(precision=4)
+    sys.exit(main())
