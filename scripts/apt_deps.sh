@@ -2,7 +2,7 @@
 # Debian packages the firmware build and its AVR simulator need. Installed only when
 # missing; needs root (or sudo). Without them the firmware tests skip and say why.
 set -uo pipefail
-PKGS="gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev"
+PKGS="gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev gcc"
 missing=""
 for p in $PKGS; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

@@ -461,7 +461,8 @@ def test_stall_fault_and_current_limit(link, board):
     assert 400 <= st.motors[2].current_ma <= 700, st.motors[2]
     st = link.wait_for(lambda s: s.motors[2].faults, timeout=1.5)
     assert st.motors[2].faults == p.FAULT_STALL and not st.motors[2].enabled
-    assert st.motors[2].current_ma == 0
+    time.sleep(0.01)
+    assert link.status().motors[2].current_ma == 0
     board.command('jam 2 0')
     link.request(p.ClearFaults(1 << 2))
     assert link.request(p.Enable(1 << 2)) == p.Ack(p.ENABLE)

@@ -51,12 +51,16 @@ void board_loop()
     ticks = s_ticks;
     if (ticks) s_ticks = 0;
   }
-  if (ticks) {
-    if (ticks > 1) {
-      const uint16_t missed = (uint16_t)(ticks - 1);
-      g_board.loop_overruns = (g_board.loop_overruns > 0xFFFF - missed) ? 0xFFFF
-                                                                        : g_board.loop_overruns + missed;
-    }
+  // A step that ran late (a long frame, a burst of interrupts) is caught up right away;
+  // more than one period behind, the missed steps are counted and dropped.
+  if (ticks > 2) {
+    const uint16_t missed = (uint16_t)(ticks - 2);
+    g_board.loop_overruns = (g_board.loop_overruns > 0xFFFF - missed)
+                                ? 0xFFFF
+                                : (uint16_t)(g_board.loop_overruns + missed);
+    ticks = 2;
+  }
+  while (ticks--) {
     hal_plant_step();  // the simulated motors (nothing on the real board), outside the D13 pulse
     digitalWrite(PIN_LOOP_LED, HIGH);
     control_step();

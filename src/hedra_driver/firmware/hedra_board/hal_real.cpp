@@ -117,7 +117,7 @@ uint16_t hal_current_ma(uint8_t m)
 {
   uint16_t raw;
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { raw = s_adc[m]; }
-  return (uint16_t)(((uint32_t)raw * HEDRA_FB_MA_PER_LSB_X100) / 100);
+  return (uint16_t)(((uint32_t)raw * HEDRA_FB_MA_PER_LSB_X256) >> 8);  // no division
 }
 
 void hal_plant_step() {}

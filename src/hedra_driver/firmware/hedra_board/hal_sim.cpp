@@ -1,5 +1,6 @@
 // Simulated plant for the simavr build (-DHEDRA_SIM_PLANT): simavr does not simulate a
 // motor, so each motor is modelled here, integrated once per loop period:
+// integrated at 250 Hz (every second loop period):
 //   Pololu 20D 156:1 at 6 V: free speed 9000 rpm = 3000 counts/s, stall 1.6 A,
 //   mechanical time constant 15 ms (driven), friction equal to 20 mA of motor current
 //   (Coulomb, also the breakaway) plus 130 mA at free speed (viscous; free current 0.15 A).
@@ -25,7 +26,10 @@ static const float kStallMa = 1600.0f;
 static const float kTau = 0.015f;          // s
 static const float kFrictionMa = 20.0f;     // Coulomb
 static const float kViscousMa = 130.0f;     // at kFreeSpeed
-static const float kDt = 1.0f / HEDRA_LOOP_HZ;
+// The plant is integrated every second loop period (250 Hz): its float arithmetic would
+// otherwise take a third of the MCU that the real board spends on the control loop.
+static const uint8_t kPlantDivider = 2;
+static const float kDt = (float)kPlantDivider / HEDRA_LOOP_HZ;
 
 struct Plant {
   bool on;
@@ -66,6 +70,7 @@ void hal_drive(uint8_t m, bool on, float duty)
 {
   s_plant[m].on = on;
   s_plant[m].duty = on ? duty : 0.0f;
+  if (!on) s_plant[m].current = 0.0f;  // tri-stated: the winding current dies within ~1 ms
 }
 
 bool hal_sf_asserted(uint8_t m) { return digitalRead(PIN_SF[m]) == LOW; }
@@ -122,6 +127,9 @@ static void step_motor(uint8_t m)
 
 void hal_plant_step()
 {
+  static uint8_t phase;
+  if (++phase < kPlantDivider) return;
+  phase = 0;
   for (uint8_t m = 0; m < HEDRA_MOTOR_COUNT; m++) step_motor(m);
 }
 

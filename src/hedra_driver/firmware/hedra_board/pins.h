@@ -41,6 +41,7 @@ static const uint8_t PIN_LOOP_LED = 13;
 static const uint8_t PIN_SIM_JAM[HEDRA_MOTOR_COUNT] = {49, 48, 47, 46};
 
 #define HEDRA_PWM_TOP 400   // 16 MHz / (2 * 400) = 20 kHz phase-correct PWM
-#define HEDRA_FB_MA_PER_LSB_X100 931  // 5000 mV / 1023 / 0.525 mV/mA = 9.31 mA/LSB
+// 5000 mV / 1023 / 0.525 mV/mA = 9.310 mA/LSB, times 256.
+#define HEDRA_FB_MA_PER_LSB_X256 2383
 
 #endif  // HEDRA_PINS_H

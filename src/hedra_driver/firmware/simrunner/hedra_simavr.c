@@ -28,7 +28,7 @@
  *
  * stdout: the first line is "PTY <path>"; then command answers and, per "stats" command:
  *   STATS sim_ms=<simulated ms since reset> loops=<rising edges of D13>
- *         loop_hz=<loops per simulated second> busy_avg_us=<mean step time>
+ *         loop_hz=<steps per simulated second, first to latest step> busy_avg_us=<mean step>
  *         busy_max_us=<longest step> rx=<bytes to the MCU> tx=<bytes from the MCU>
  * D13 is high while the firmware's position loop runs, so these are measured, not assumed.
  * Everything libsimavr prints goes to stderr.
@@ -111,6 +111,7 @@ static int g_event_count;
 
 static uint64_t g_reset_cycle;
 static uint64_t g_loops, g_busy_count, g_busy_sum, g_busy_max, g_rise_cycle;
+static uint64_t g_first_rise;
 static uint64_t g_rx_bytes, g_tx_bytes;
 
 static void logf_(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
@@ -177,6 +178,8 @@ static void on_loop_pin(struct avr_irq_t *irq, uint32_t value, void *param)
     (void)param;
     if (value) {
         g_rise_cycle = g_avr->cycle;
+        if (!g_loops)
+            g_first_rise = g_rise_cycle;
         g_loops++;
     } else if (g_rise_cycle) {
         uint64_t busy = g_avr->cycle - g_rise_cycle;
@@ -233,7 +236,9 @@ static void mcu_reset(const char *why)
 static void print_stats(void)
 {
     uint64_t ms = sim_ms_since_reset();
-    double hz = ms ? (double)g_loops * 1000.0 / (double)ms : 0.0;
+    /* Rate between the first and the latest step (the boot before the first is not counted). */
+    double span = (double)(g_rise_cycle - g_first_rise) / F_CPU_HZ;
+    double hz = g_loops > 1 && span > 0 ? (double)(g_loops - 1) / span : 0.0;
     double avg_us =
         g_busy_count ? (double)g_busy_sum / (double)g_busy_count * 1e6 / F_CPU_HZ : 0.0;
     fprintf(g_out,
