@@ -70,6 +70,10 @@ FLOAT_PARAMETERS = {
     'effort_per_amp': (25.3, 'N of cable tension per A of motor current, to turn max_effort '
                        'into the motor current limit (0: send no current limit)',
                        (0.0, 1000.0)),
+    'current_limit_margin': (1.25, 'motor current limit sent = margin * max_effort / '
+                             'effort_per_amp: a backstop above the tension the hold loop '
+                             'keeps (the board latches OVERCURRENT after 100 ms above it)',
+                             (1.0, 5.0)),
     'max_speed': (0.0, 'm/s of cable pull sent as the speed limit (0: driver default)',
                   (0.0, 1.0)),
     'control_rate': (50.0, 'Hz of the behaviour loop and of commands during a goal',
@@ -275,7 +279,8 @@ class GripperNode(Node):
             msg.max_speeds = [speed * abs(self._param('position_per_pull'))]
         per_amp = self._param('effort_per_amp')
         if per_amp > 0.0:
-            msg.max_currents = [self._max_effort / per_amp]
+            margin = self._param('current_limit_margin')
+            msg.max_currents = [margin * self._max_effort / per_amp]
         self._cmd_pub.publish(msg)
 
     def _publish_state(self):

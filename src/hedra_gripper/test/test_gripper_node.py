@@ -195,7 +195,7 @@ def test_max_effort_respected(rig, max_effort):
     status, res = r.result(r.send(0.0, max_effort))
     assert status == GoalStatus.STATUS_SUCCEEDED and res.stalled
     time.sleep(0.5)  # holding: the squeeze settles within the limit
-    limit = max_effort / r.plant.tension_per_amp()
+    limit = 1.25 * max_effort / r.plant.tension_per_amp()  # current_limit_margin 1.25
     assert r.driver.commands
     assert all(c.max_currents[0] == pytest.approx(limit, rel=1e-9) for c in r.driver.commands)
     # The board-style current limit toggles tick by tick: judge the mean tension.
