@@ -52,7 +52,7 @@ SIZES = {'ball': (0.055, 0.065), 'toy': (0.045, 0.055)}  # m, uniform diameter r
 CONTROL_DT = 0.02     # s, behaviour / command rate (50 Hz)
 LOOP_HZ = 1000        # board loop
 CLEARANCE = 0.002     # m, fingertip pad clearance on approach
-CURRENT_MARGIN = 1.25  # current limit = margin * max_effort / (N per A), as gripper_node
+CURRENT_MARGIN = 1.25  # limit = free + margin * max_effort / (N per A), as gripper_node
 
 
 class Board:
@@ -138,7 +138,8 @@ class Trial:
     def _measure(self):
         counts, amps, _ = self.reading
         pull = min(max(counts / self.plant.counts_per_metre, 0.0), self.model.max_pull)
-        return Measurement(self.t, self.model.aperture(pull), amps * self.per_amp)
+        effort = max(0.0, amps - self.plant.free_current) * self.per_amp  # as the driver
+        return Measurement(self.t, self.model.aperture(pull), effort)
 
     def run_goal(self, position, max_effort, seconds):
         """Run one Grasp goal; return its GraspResult (None on timeout)."""
@@ -153,8 +154,8 @@ class Trial:
             target = self.model.pull(self.model.clamp_aperture(out.command)) \
                 if math.isfinite(out.command) else None
             if target is not None:
-                self.reading = self.board.command(target * self.plant.counts_per_metre,
-                                                  CURRENT_MARGIN * max_effort / self.per_amp)
+                limit = self.plant.free_current + CURRENT_MARGIN * max_effort / self.per_amp
+                self.reading = self.board.command(target * self.plant.counts_per_metre, limit)
             self.board.advance(CONTROL_DT)
             self.t += CONTROL_DT
             self.grip_log.append((self.t, list(self.plant.contact_forces)))

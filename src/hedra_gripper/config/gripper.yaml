@@ -27,6 +27,6 @@ drive:                   # motor + spool winding the gripper cable (used by the 
   supply_voltage: 12.0       # V (assumed 12 V Pololu 20D)
   winding_resistance: 10.9   # ohm (assumed: ~1.1 A stall at 12 V)
   back_emf_constant: 1.76    # V s/rad at the output shaft (assumed: ~65 rpm no load)
-  gear_efficiency: 0.072     # (assumed: ~0.14 N m stall torque at the output)
+  gear_efficiency: 0.09943   # (assumed) -> 35 N of tension per A, hedra_driver's calibration
   time_constant: 0.01        # s, first-order speed response (assumed)
-  no_load_current: 0.08      # A, drawn while turning (assumed)
+  free_current: 0.08         # A drawn whenever the bridge drives (hedra_driver's calibration)

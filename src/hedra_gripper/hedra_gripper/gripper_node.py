@@ -42,8 +42,9 @@ SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 
 # name: (default, description, (min, max) for floats or None)
 FLOAT_PARAMETERS = {
-    'open_position': (0.0, 'driver position of the gripper actuator when fully open '
-                      '(m of rest length, or counts)', (-1e7, 1e7)),
+    'open_position': (0.10, 'driver position of the gripper actuator when fully open '
+                      '(m of rest length, or counts; hedra_driver calibration: 0.10 m)',
+                      (-1e7, 1e7)),
     'position_per_pull': (-1.0, 'driver position units per m of cable pull (-1 for rest '
                           'length: winding in shortens it; counts per m for counts)',
                           (-1e7, 1e7)),
@@ -67,13 +68,15 @@ FLOAT_PARAMETERS = {
                      (0.1, 120.0)),
     'default_max_effort': (15.0, 'N of cable tension when a goal gives max_effort 0',
                            (0.1, 200.0)),
-    'effort_per_amp': (25.3, 'N of cable tension per A of motor current, to turn max_effort '
-                       'into the motor current limit (0: send no current limit)',
-                       (0.0, 1000.0)),
-    'current_limit_margin': (1.25, 'motor current limit sent = margin * max_effort / '
-                             'effort_per_amp: a backstop above the tension the hold loop '
-                             'keeps (the board latches OVERCURRENT after 100 ms above it)',
-                             (1.0, 5.0)),
+    'effort_per_amp': (35.0, 'N of cable tension per A of motor current above free_current '
+                       '(the driver calibration\'s tension_per_amp), to turn max_effort into '
+                       'the motor current limit (0: send no current limit)', (0.0, 1000.0)),
+    'free_current': (0.08, 'A the motor draws without load (the driver calibration\'s '
+                     'free_current)', (0.0, 5.0)),
+    'current_limit_margin': (1.25, 'motor current limit sent = free_current + margin * '
+                             'max_effort / effort_per_amp: a backstop above the tension the '
+                             'hold loop keeps (the board latches OVERCURRENT after 100 ms '
+                             'above it)', (1.0, 5.0)),
     'max_speed': (0.0, 'm/s of cable pull sent as the speed limit (0: driver default)',
                   (0.0, 1.0)),
     'control_rate': (50.0, 'Hz of the behaviour loop and of commands during a goal',
@@ -280,7 +283,8 @@ class GripperNode(Node):
         per_amp = self._param('effort_per_amp')
         if per_amp > 0.0:
             margin = self._param('current_limit_margin')
-            msg.max_currents = [margin * self._max_effort / per_amp]
+            msg.max_currents = [self._param('free_current')
+                                + margin * self._max_effort / per_amp]
         self._cmd_pub.publish(msg)
 
     def _publish_state(self):

@@ -60,14 +60,19 @@ def default_profile_path():
     """
     Return the path of the default profile ``config/gripper.yaml``.
 
-    The installed copy (``share/hedra_gripper/config``) is preferred when the
-    package's resource index is available; the source tree's copy otherwise.
+    The source tree's copy (beside this package) when running from the source tree,
+    else the installed copy (``share/hedra_gripper/config``, found through the ament
+    index or the install prefix).
     """
     here = os.path.dirname(os.path.abspath(__file__))
     candidates = [os.path.join(here, '..', 'config', 'gripper.yaml')]
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            candidates.append(os.path.join(prefix, 'share', 'hedra_gripper', 'config',
+                                           'gripper.yaml'))
     try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.insert(0, os.path.join(
+        candidates.append(os.path.join(
             get_package_share_directory('hedra_gripper'), 'config', 'gripper.yaml'))
     except Exception:  # noqa: B902 - ament index absent or package not installed
         pass

@@ -8,7 +8,8 @@ it a duty in -1 ... 1 and reads back the encoder counts and the motor current.
 What it simulates (every constant from the profile's ``drive`` section):
 
 * a brushed DC gearmotor at the output shaft: current
-  ``I = (duty V - k_e w) / R``, torque ``eta k_e I``, speed following its
+  ``I = (duty V - k_e w) / R`` (reported as ``|I| + free_current``, the driver's
+  effort model), torque ``eta k_e I``, speed following its
   steady-state value under load with a first-order lag (``time_constant``);
 * a spool of radius ``r`` winding the cable: pull ``p = r phi`` (``phi`` the spool
   angle, 0 = fully open with the cable just taut); a negative pull is slack cable;
@@ -99,6 +100,7 @@ class GripperPlant:
         self.k_e = float(drive['back_emf_constant'])
         self.efficiency = float(drive['gear_efficiency'])
         self.time_constant = float(drive['time_constant'])
+        self.free_current = float(drive.get('free_current', 0.0))
         self._pulls = np.linspace(0.0, self.model.max_pull, self.table_points)
         self._apertures = np.array([self.model.aperture(p) for p in self._pulls])
         self._jacobians = np.array([self.model.jacobian(p) for p in self._pulls])
@@ -248,7 +250,12 @@ class GripperPlant:
             self.angle += self.speed * h
             self.current = (duty * self.voltage - ke * self.speed) / res if duty else 0.0
         self.tension = self._tension(self.pull)
-        return self.position, abs(self.current)
+        return self.position, self.measured_current()
+
+    def measured_current(self):
+        """Return what the MC33926 FB pin reports: |torque current| + free current, A."""
+        moving = self.current != 0.0 or abs(self.speed) > 1e-3
+        return abs(self.current) + (self.free_current if moving else 0.0)
 
     def tension_per_amp(self):
         """Cable tension per amp of motor current at stall (the drive's constant), N/A."""

@@ -8,7 +8,8 @@ duty = kp * error, duty scaled down when the current exceeds the limit).  There 
 serial link and no safety state machine: tests script a fault or silence with
 ``fault()`` / ``silence()``.  Positions are actuator rest lengths in m:
 ``rest_length = open_rest_length - counts / counts_per_metre``; effort is the tension
-estimated from the motor current (``current * tension_per_amp``).
+estimated from the motor current as hedra_driver.mapping does
+(``max(0, current - free_current) * tension_per_amp``).
 """
 
 import math
@@ -84,8 +85,9 @@ class FakeDriverNode(Node):
             move = self.max_speed * dt
             self.setpoint += max(-move, min(move, self.target - self.setpoint))
             duty = max(-1.0, min(1.0, self.kp * (self.setpoint - self.plant.position)))
-            if self.plant.current > self.limit:
-                duty *= self.limit / self.plant.current
+            amps = self.plant.measured_current()
+            if amps > self.limit:
+                duty *= self.limit / amps
         else:
             self.setpoint = self.target = self.plant.position
         self.plant.step(dt, duty)
@@ -99,7 +101,8 @@ class FakeDriverNode(Node):
         msg.name = ['a0', 'a1', 'a2', 'gripper']
         msg.position = [0.5, 0.5, 0.5, self.rest_length()]
         msg.velocity = [0.0] * 4
-        msg.effort = [10.0, 10.0, 10.0, abs(self.plant.current) * self.plant.tension_per_amp()]
+        amps = max(0.0, self.plant.measured_current() - self.plant.free_current)
+        msg.effort = [10.0, 10.0, 10.0, amps * self.plant.tension_per_amp()]
         self.joint_pub.publish(msg)
 
     def _publish_status(self):
@@ -112,7 +115,7 @@ class FakeDriverNode(Node):
         msg.fault_reason = self.fault_reason
         msg.motor_names = ['a0', 'a1', 'a2', 'gripper']
         msg.positions = [0, 0, 0, int(math.floor(self.plant.position))]
-        msg.currents = [0.0, 0.0, 0.0, float(self.plant.current)]
+        msg.currents = [0.0, 0.0, 0.0, float(self.plant.measured_current())]
         msg.fault_flags = [0, 0, 0, BoardStatus.FAULT_DRIVER if self.fault_reason else 0]
         msg.enabled = [True, True, True, self.enabled]
         self.status_pub.publish(msg)

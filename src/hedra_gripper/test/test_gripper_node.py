@@ -35,6 +35,7 @@ class Rig:
         overrides = [Parameter('open_position', value=OPEN_REST_LENGTH),
                      Parameter('position_per_pull', value=-1.0),
                      Parameter('effort_per_amp', value=self.plant.tension_per_amp()),
+                     Parameter('free_current', value=self.plant.free_current),
                      Parameter('joint_state_timeout', value=2.0),  # robust under CI load
                      Parameter('board_status_timeout', value=2.0)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
@@ -195,7 +196,7 @@ def test_max_effort_respected(rig, max_effort):
     status, res = r.result(r.send(0.0, max_effort))
     assert status == GoalStatus.STATUS_SUCCEEDED and res.stalled
     time.sleep(0.5)  # holding: the squeeze settles within the limit
-    limit = 1.25 * max_effort / r.plant.tension_per_amp()  # current_limit_margin 1.25
+    limit = 0.08 + 1.25 * max_effort / r.plant.tension_per_amp()  # free + margin * effort
     assert r.driver.commands
     assert all(c.max_currents[0] == pytest.approx(limit, rel=1e-9) for c in r.driver.commands)
     # The board-style current limit toggles tick by tick: judge the mean tension.

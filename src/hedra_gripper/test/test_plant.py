@@ -31,9 +31,9 @@ def test_closes_on_nothing_and_springs_back():
 @pytest.mark.parametrize('name', ['ball', 'toy'])
 def test_stops_on_object_near_its_size(name):
     plant = GripperPlant(obj=make_object(name, offset=(0.004, -0.003)))
-    run(plant, plant.model.max_pull, 2.0)
+    run(plant, plant.model.max_pull, 2.0)  # full duty, no current limit: ~38 N of tension
     radius = plant.obj.radius
-    assert radius - 0.010 < plant.aperture < radius
+    assert radius - 0.013 < plant.aperture < radius
     assert plant.grip_force() > 1.0
     assert plant.can_lift()
     cx, cy = plant.object_centre
@@ -54,8 +54,9 @@ def test_current_rises_with_load_and_stall_current():
     run(plant, plant.model.max_pull, 2.0)
     _, stalled = plant.step(0.05, 1.0)
     assert stalled > 3 * free
-    assert stalled == pytest.approx(12.0 / 10.9, rel=0.02)
-    assert plant.tension == pytest.approx(stalled * plant.tension_per_amp(), rel=0.05)
+    assert stalled == pytest.approx(12.0 / 10.9 + 0.08, rel=0.02)
+    assert plant.tension == pytest.approx((stalled - 0.08) * plant.tension_per_amp(), rel=0.05)
+    assert plant.tension_per_amp() == pytest.approx(35.0, rel=1e-3)
 
 
 def test_bad_input():
@@ -71,7 +72,7 @@ def test_board_fault_hooks():
     plant = GripperPlant()
     plant.stalled = True
     pos, amps = plant.step(0.1, 1.0)
-    assert pos == 0.0 and amps == pytest.approx(12.0 / 10.9)
+    assert pos == 0.0 and amps == pytest.approx(12.0 / 10.9 + 0.08)
     plant.stalled, plant.driver_fault = False, True
     assert plant.step(0.1, 1.0) == (0.0, 0.0)
     plant.driver_fault = False
