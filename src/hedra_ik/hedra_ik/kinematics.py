@@ -57,47 +57,79 @@ def rotation_angle(mat):
     return math.acos(max(-1.0, min(1.0, (np.trace(mat) - 1.0) / 2.0)))
 
 
-def joint_rotation(bend, direction, twist, n_joints):
+def quat_mul(a, b):
+    """Return the Hamilton product ``a * b`` of quaternions ``[x, y, z, w]`` (tuples)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+def quat_axis_angle(quat):
+    """Return (unit axis, angle in [0, pi]) of a quaternion (z axis for the identity)."""
+    x, y, z, w = quat
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-300:
+        return (0.0, 0.0, 1.0), 0.0
+    return (x / s, y / s, z / s), 2.0 * math.atan2(s, w)
+
+
+def joint_quat(bend, direction, twist, n_joints):
     """
-    Return the per-joint rotation ``R`` of a constant-curvature shape.
+    Return the quaternion of the per-joint rotation of a constant-curvature shape.
 
     ``R = Rot(axis (-sin phi, cos phi, 0), bend / n) o Rz(twist / n)``.
     """
-    axis = (-math.sin(direction), math.cos(direction), 0.0)
-    swing = axis_angle_matrix(axis, bend / n_joints)
-    return swing @ axis_angle_matrix((0.0, 0.0, 1.0), twist / n_joints)
+    hb, ht = 0.5 * bend / n_joints, 0.5 * twist / n_joints
+    sb = math.sin(hb)
+    swing = (-math.sin(direction) * sb, math.cos(direction) * sb, 0.0, math.cos(hb))
+    return quat_mul(swing, (0.0, 0.0, math.sin(ht), math.cos(ht)))
+
+
+def decompose_quat(quat):
+    """Split a joint rotation into per-joint (bend, direction, twist): swing o Rz(twist)."""
+    x, y, z, w = quat
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    tn = math.hypot(z, w)
+    if tn < 1e-15:  # a half turn about a horizontal axis: no twist part
+        twist_q = (0.0, 0.0, 0.0, 1.0)
+    else:
+        twist_q = (0.0, 0.0, z / tn, w / tn)
+    twist = 2.0 * math.atan2(twist_q[2], twist_q[3])
+    sx, sy, _, sw = quat_mul((x, y, z, w), (0.0, 0.0, -twist_q[2], twist_q[3]))
+    ss = math.hypot(sx, sy)
+    bend = 2.0 * math.atan2(ss, sw)
+    direction = math.atan2(-sx, sy) if ss > 1e-15 else 0.0
+    if bend > math.pi:
+        bend = 2.0 * math.pi - bend
+        direction += math.pi
+    return bend, direction, twist
+
+
+def joint_rotation(bend, direction, twist, n_joints):
+    """Return the per-joint rotation matrix ``R`` of a constant-curvature shape."""
+    return quat_to_matrix(joint_quat(bend, direction, twist, n_joints))
 
 
 def decompose_joint(rot):
-    """Split a joint rotation into (bend, direction, twist) per joint (swing o Rz(twist))."""
-    bend = math.acos(max(-1.0, min(1.0, rot[2, 2])))
-    if bend < 1e-12:
-        direction = 0.0
-        swing = np.eye(3)
-    else:
-        direction = math.atan2(rot[1, 2], rot[0, 2])
-        swing = axis_angle_matrix((-math.sin(direction), math.cos(direction), 0.0), bend)
-    tw = swing.T @ rot
-    return bend, direction, math.atan2(tw[1, 0], tw[0, 0])
+    """Split a joint rotation matrix into (bend, direction, twist) per joint."""
+    return decompose_quat(matrix_to_quat(rot))
 
 
-def rotation_powers(rot, count):
-    """Return ``[R^0, R^1, ..., R^(count-1)]`` as an array (count, 3, 3)."""
-    quat = matrix_to_quat(rot)
-    vec = quat[:3]
-    sin_half = np.linalg.norm(vec)
-    angle = 2.0 * math.atan2(sin_half, quat[3])
-    out = np.empty((count, 3, 3))
-    if sin_half < 1e-15:
-        out[:] = np.eye(3)
-        return out
-    x, y, z = vec / sin_half
+def rotation_powers(quat, count):
+    """Return ``[R^0, ..., R^(count-1)]`` (count, 3, 3) of a quaternion or a matrix."""
+    if np.shape(quat) == (3, 3):
+        quat = matrix_to_quat(quat)
+    (x, y, z), angle = quat_axis_angle(quat)
     kmat = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     ang = angle * np.arange(count)
-    out[:] = np.eye(3)
-    out += np.sin(ang)[:, None, None] * kmat
-    out += (1.0 - np.cos(ang))[:, None, None] * (kmat @ kmat)
-    return out
+    return (np.eye(3) + np.sin(ang)[:, None, None] * kmat
+            + (1.0 - np.cos(ang))[:, None, None] * (kmat @ kmat))
 
 
 @dataclass
@@ -112,6 +144,12 @@ class Configuration:
     direction: float  # bend direction, rad
     twist: float  # total twist, rad
     contraction: float
+    joint_quat: tuple = (0.0, 0.0, 0.0, 1.0)  # per-joint rotation R
+
+    @property
+    def ee_quat(self):
+        """Return the end-effector orientation as ``[x, y, z, w]`` (w >= 0)."""
+        return matrix_to_quat(self.ee_rotation)
 
 
 def configuration(model, rot, contraction, powers=None):
@@ -119,40 +157,34 @@ def configuration(model, rot, contraction, powers=None):
     Return the constant-curvature configuration with joint rotation ``rot`` and ``c``.
 
     :param model: :class:`hedra_ik.model.RobotModel`
-    :param rot: per-joint rotation R (3x3)
+    :param rot: per-joint rotation R, as a 3x3 matrix or a quaternion ``[x, y, z, w]``
     :param contraction: axial shortening c as a fraction of rho h
     :param powers: optional precomputed :func:`rotation_powers` of ``rot``
     """
+    quat = matrix_to_quat(rot) if np.shape(rot) == (3, 3) else tuple(rot)
     n = model.n_bodies
     if powers is None:
-        powers = rotation_powers(rot, n)
+        powers = rotation_powers(quat, n)
     step = powers[:, :, 2] * (model.spacing * (1.0 - contraction))
     positions = np.zeros((n, 3))
-    positions[1:] = np.cumsum(step[:-1], axis=0)
-    tau = model.module_twist
-    ang = tau * np.arange(n)
-    twist = np.zeros((n, 3, 3))
-    twist[:, 0, 0] = twist[:, 1, 1] = np.cos(ang)
-    twist[:, 0, 1] = -np.sin(ang)
-    twist[:, 1, 0] = np.sin(ang)
-    twist[:, 2, 2] = 1.0
-    rotations = powers @ twist
+    np.cumsum(step[:-1], axis=0, out=positions[1:])
+    rotations = powers @ model.twist_rotations
     ee_rot = powers[-1]
     ee_pos = positions[-1] + ee_rot[:, 2] * model.h
-    bend, direction, tw = decompose_joint(rot)
+    bend, direction, tw = decompose_quat(quat)
     return Configuration(rotations, positions, ee_pos, ee_rot, bend * (n - 1), direction,
-                         tw * (n - 1), contraction)
+                         tw * (n - 1), contraction, quat)
 
 
 def shape_configuration(model, bend, direction, twist=0.0, contraction=0.0):
     """Return the configuration of named shape parameters (total bend/twist, rad)."""
-    rot = joint_rotation(bend, direction, twist, model.n_bodies - 1)
-    return configuration(model, rot, contraction)
+    return configuration(model, joint_quat(bend, direction, twist, model.n_bodies - 1),
+                         contraction)
 
 
-def _position_terms(model, rot):
-    """Return (a, b, powers) with ee position = (1 - c) a + b for joint rotation ``rot``."""
-    powers = rotation_powers(rot, model.n_bodies)
+def _position_terms(model, quat):
+    """Return (a, b, powers) with ee position = (1 - c) a + b for joint rotation ``quat``."""
+    powers = rotation_powers(quat, model.n_bodies)
     a = powers[:-1, :, 2].sum(axis=0) * model.spacing
     b = powers[-1][:, 2] * model.h
     return a, b, powers
@@ -169,10 +201,10 @@ class PoseFit:
     reason: str
 
 
-def _limit_rotation(model, rot):
+def _limit_quat(model, quat):
     """Clamp a joint rotation to the per-joint bend and twist limits."""
     n_j = model.n_bodies - 1
-    bend, direction, twist = decompose_joint(rot)
+    bend, direction, twist = decompose_quat(quat)
     max_bend = model.limits['max_bend'] / n_j
     max_twist = model.limits['max_twist'] / n_j
     reasons = []
@@ -185,8 +217,8 @@ def _limit_rotation(model, rot):
                        f'{math.degrees(model.limits["max_twist"]):.2f} deg')
         twist = math.copysign(max_twist, twist)
     if reasons:
-        rot = joint_rotation(bend * n_j, direction, twist * n_j, n_j)
-    return rot, reasons
+        quat = joint_quat(bend * n_j, direction, twist * n_j, n_j)
+    return quat, reasons
 
 
 def _fit_contraction(model, a, b, goal):
@@ -200,31 +232,39 @@ def _fit_contraction(model, a, b, goal):
     return c, ''
 
 
-def fit_pose(model, position, rot_goal):
+def quat_angle_between(qa, qb):
+    """Return the rotation angle (rad) between two unit quaternions."""
+    dot = abs(sum(a * b for a, b in zip(qa, qb)))
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+def fit_pose(model, position, goal):
     """
     Pose -> configuration: ``R = R_goal^(1/(N-1))``, then the best spacing.
 
     :param model: robot model
     :param position: goal ee position (3,)
-    :param rot_goal: goal ee rotation (3x3)
+    :param goal: goal ee orientation, unit quaternion ``[x, y, z, w]`` or a 3x3 matrix
     :return: :class:`PoseFit` (nearest reachable configuration when not reachable)
     """
     n_j = model.n_bodies - 1
-    quat = matrix_to_quat(rot_goal)
-    half = math.atan2(np.linalg.norm(quat[:3]), quat[3])
-    if half < 1e-15:
-        rot = np.eye(3)
-    else:
-        axis = quat[:3] / np.linalg.norm(quat[:3])
-        rot = axis_angle_matrix(axis, 2.0 * half / n_j)
-    rot, reasons = _limit_rotation(model, rot)
-    a, b, powers = _position_terms(model, rot)
+    qg = matrix_to_quat(goal) if np.shape(goal) == (3, 3) else tuple(float(v) for v in goal)
+    axis, angle = quat_axis_angle(qg)
+    half = 0.5 * angle / n_j
+    sh = math.sin(half)
+    quat = (axis[0] * sh, axis[1] * sh, axis[2] * sh, math.cos(half))
+    quat, reasons = _limit_quat(model, quat)
+    a, b, powers = _position_terms(model, quat)
+    position = np.asarray(position, dtype=float)
     c, reason = _fit_contraction(model, a, b, position)
     if reason:
         reasons.append(reason)
-    config = configuration(model, rot, c, powers)
+    config = configuration(model, quat, c, powers)
     pos_err = float(np.linalg.norm(config.ee_position - position))
-    ori_err = rotation_angle(config.ee_rotation.T @ rot_goal)
+    axis_j, angle_j = quat_axis_angle(quat)
+    she = math.sin(0.5 * angle_j * n_j)
+    q_ee = (axis_j[0] * she, axis_j[1] * she, axis_j[2] * she, math.cos(0.5 * angle_j * n_j))
+    ori_err = quat_angle_between(q_ee, qg)
     tol = model.tolerances
     if pos_err > tol['position']:
         reasons.append(f'position error {pos_err * 1000:.3f} mm > '
@@ -276,7 +316,7 @@ def fit_position(model, position):
             candidates.append(brentq(cross_scalar, grid[i], grid[i + 1], xtol=1e-15))
     best = None
     for alpha in candidates:
-        rot = joint_rotation(alpha * n_j, direction, 0.0, n_j)
+        rot = joint_quat(alpha * n_j, direction, 0.0, n_j)
         a, b, _ = _position_terms(model, rot)
         c, reason = _fit_contraction(model, a, b, np.asarray(position, dtype=float))
         err = float(np.linalg.norm((1.0 - c) * a + b - position))

@@ -77,6 +77,8 @@ class RobotModel:
         self.l0_min = float(profile['l0_min'])
         self.limits = dict(profile['limits'])
         self.tolerances = dict(profile['tolerances'])
+        self.twist_rotations = np.array(
+            [rz(k * self.module_twist) for k in range(self.n_bodies)])
         self.nodes_local = np.array(
             [[0.0, 0.0, 0.0]] +
             [[self.r * math.sin(t), self.r * math.cos(t), self.h] for t in THETA])

@@ -168,12 +168,13 @@ def normalise_quaternion(quat):
 class IKSolver:
     """Pose goals to cable rest lengths for one robot model (keeps a warm QP)."""
 
-    def __init__(self, profile='paper_sim', overrides=None):
+    def __init__(self, profile='paper_sim', overrides=None, **statics_options):
         """
         Build the model and the statics solver.
 
         :param profile: a :class:`RobotModel`, or a profile name, YAML path or dict
         :param overrides: profile field overrides (ignored for a model)
+        :param statics_options: options of :class:`hedra_ik.statics.StaticsSolver`
         :raises ValueError: on an invalid profile, naming the field
         :raises RuntimeError: when the reference configuration has no taut equilibrium
         """
@@ -181,7 +182,7 @@ class IKSolver:
             self.model = profile
         else:
             self.model = RobotModel.from_profile(profile, overrides)
-        self.statics = StaticsSolver(self.model)
+        self.statics = StaticsSolver(self.model, **statics_options)
         self.reference = self.solve_shape(0.0, 0.0)
         if not self.reference.success:
             raise RuntimeError('reference configuration has no taut equilibrium: '
@@ -235,7 +236,7 @@ class IKSolver:
         quat, err = normalise_quaternion(orientation_xyzw)
         if err:
             return self._invalid(err, position, orientation_xyzw, start)
-        fit = kinematics.fit_pose(self.model, pos, kinematics.quat_to_matrix(quat))
+        fit = kinematics.fit_pose(self.model, pos, quat)
         return self._finish(fit, pos.tolist(), quat.tolist(), start)
 
     def solve_position(self, position, frame_id=BASE_FRAME):

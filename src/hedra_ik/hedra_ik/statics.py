@@ -18,7 +18,8 @@ from functools import partial
 
 import numpy as np
 import proxsuite
-from scipy.linalg import cho_factor, cho_solve
+from scipy import sparse
+from scipy.sparse.linalg import splu
 
 from hedra_ik.model import BAR_PAIRS
 
@@ -68,9 +69,18 @@ def _cross(a, b):
 class StaticsSolver:
     """Inverse statics of one model, with a persistent warm-started proxsuite QP."""
 
-    def __init__(self, model, eps_abs=1e-9, max_iter=500, polish=True):
-        """Prepare the index tables of ``model`` (a :class:`hedra_ik.model.RobotModel`)."""
+    def __init__(self, model, eps_abs=1e-9, max_iter=300, polish=True, reuse_active_set=True):
+        """
+        Prepare the index tables of ``model`` (a :class:`hedra_ik.model.RobotModel`).
+
+        :param eps_abs: proxsuite absolute tolerance (scaled units)
+        :param max_iter: proxsuite iteration limit
+        :param polish: re-solve proxsuite's active set exactly
+        :param reuse_active_set: try the previous goal's active set first (KKT-certified)
+        """
         self.model = model
+        self.reuse_active_set = reuse_active_set
+        self._active = None
         self.eps_abs = eps_abs
         self.max_iter = max_iter
         self.polish = polish
@@ -102,12 +112,26 @@ class StaticsSolver:
         self.incidence = np.zeros((model.n_nodes, self.m))
         self.incidence[self.ia, np.arange(self.m)] = -1.0
         self.incidence[self.ib, np.arange(self.m)] = 1.0
-        n_free = n - 1
-        self._cols = np.arange(self.m)
+        # flat indices into the row-major (n_eq x m) equality matrix
+        cols = np.arange(self.m)
+        six = np.arange(6)
         self._sel = self.ka >= 1
-        self._flat_a = (self.ka[self._sel] - 1)
-        self._flat_b = (self.kb - 1)
-        self._zeros3 = np.zeros((self.m, n_free, 6))
+        rows_a = 6 * (self.ka[self._sel] - 1)[:, None] + six
+        self._idx_a = (rows_a * self.m + cols[self._sel][:, None]).ravel()
+        rows_b = 6 * (self.kb - 1)[:, None] + six
+        self._idx_b = (rows_b * self.m + cols[:, None]).ravel()
+        prow = self.n_eq_bodies + np.arange(len(self.pairs))
+        self._idx_pairs0 = prow * self.m + self.pairs[:, 0]
+        self._idx_pairs1 = prow * self.m + self.pairs[:, 1]
+        loads = model.node_loads.reshape(n, 4, 3)[1:]
+        g = model.gravity
+        gg = float(g @ g)
+        # node loads are gravity times a node mass: mass_n = load_n . g / |g|^2
+        self._node_mass = (loads @ g) / gg if gg > 0 else np.zeros((n - 1, 4))
+        self._b_const = np.zeros(self.n_eq)
+        self._b_const[:self.n_eq_bodies].reshape(n - 1, 6)[:, :3] = loads.sum(axis=1)
+        self._b_moment_rows = (6 * np.arange(n - 1)[:, None] + 3 + np.arange(3)).ravel()
+        self._lower = np.full(self.m, model.q_min)
         self._qp = None
         self._warm = False
 
@@ -115,35 +139,32 @@ class StaticsSolver:
     def problem(self, config):
         """Return the :class:`QPProblem` of a configuration (body poses)."""
         model = self.model
+        m = self.m
         nodes = model.node_positions(config.rotations, config.positions)
-        d = nodes[self.ia] - nodes[self.ib]
+        xa = nodes[self.ia]
+        xb = nodes[self.ib]
+        d = xa - xb
         lengths = np.sqrt(np.einsum('ij,ij->i', d, d))
         origins = config.positions
-        mom_a = _cross(nodes[self.ia] - origins[self.ka], d) * self.moment_scale
-        mom_b = -_cross(nodes[self.ib] - origins[self.kb], d) * self.moment_scale
-        n_free = model.n_bodies - 1
-        a3 = self._zeros3.copy()
-        cols, sel = self._cols, self._sel
-        a3[cols[sel], self._flat_a] = np.concatenate([d[sel], mom_a[sel]], axis=1)
-        a3[cols, self._flat_b] = np.concatenate([-d, mom_b], axis=1)
-        a_eq = np.zeros((self.n_eq, self.m))
-        a_eq[:self.n_eq_bodies] = a3.reshape(self.m, -1).T
-        rows = self.n_eq_bodies + np.arange(len(self.pairs))
+        rel = np.concatenate((xa - origins[self.ka], xb - origins[self.kb]))
+        mom = _cross(rel, np.concatenate((d, d))) * self.moment_scale
+        flat = np.zeros(self.n_eq * m)
+        flat[self._idx_a] = np.concatenate((d, mom[:m]), axis=1)[self._sel].ravel()
+        flat[self._idx_b] = -np.concatenate((d, mom[m:]), axis=1).ravel()
         if len(self.pairs):
-            a_eq[rows, self.pairs[:, 0]] = lengths[self.pairs[:, 0]]
-            a_eq[rows, self.pairs[:, 1]] = -lengths[self.pairs[:, 1]]
-        loads = model.node_loads.reshape(model.n_bodies, 4, 3)[1:]
-        rel = nodes.reshape(model.n_bodies, 4, 3)[1:] - origins[1:, None, :]
-        b_eq = np.zeros(self.n_eq)
-        b3 = b_eq[:self.n_eq_bodies].reshape(n_free, 6)
-        b3[:, :3] = loads.sum(axis=1)
-        b3[:, 3:] = _cross(rel, loads).sum(axis=1) * self.moment_scale
+            flat[self._idx_pairs0] = lengths[self.pairs[:, 0]]
+            flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
+        a_eq = flat.reshape(self.n_eq, m)
+        b_eq = self._b_const.copy()
+        body_nodes = nodes.reshape(model.n_bodies, 4, 3)[1:] - origins[1:, None, :]
+        first_moment = np.einsum('kn,kni->ki', self._node_mass, body_nodes)
+        b_eq[self._b_moment_rows] = (_cross(first_moment, model.gravity[None, :])
+                                     * self.moment_scale).ravel()
         k = model.stiffness
-        lower = np.full(self.m, model.q_min)
         upper = k * (1.0 - max(model.l0_min, 0.0) / lengths)
         if model.max_tension > 0:
             upper = np.minimum(upper, model.max_tension / lengths)
-        return QPProblem(lengths ** 2 / k, a_eq, b_eq, lower, upper, lengths, nodes,
+        return QPProblem(lengths ** 2 / k, a_eq, b_eq, self._lower, upper, lengths, nodes,
                          self.n_eq_bodies)
 
     def node_residual(self, config, q, nodes=None):
@@ -208,58 +229,152 @@ class StaticsSolver:
             qp.solve()
         return qp.results, scale
 
-    def _polish(self, prob, q):
-        """Solve the equality QP exactly on the active set of ``q``."""
-        tol = 1e-7 * np.maximum(1.0, np.abs(prob.lower))
-        at_low = q <= prob.lower + tol
-        at_up = q >= prob.upper - 1e-7 * np.maximum(1.0, np.abs(prob.upper))
+    def _active_masks(self, prob, q):
+        """Return (at_lower, at_upper) masks of a QP solution."""
+        at_low = q <= prob.lower + 1e-7 * np.maximum(1.0, np.abs(prob.lower))
+        at_up = ~at_low & (q >= prob.upper - 1e-7 * np.maximum(1.0, np.abs(prob.upper)))
+        return at_low, at_up
+
+    def _equality_qp(self, prob, at_low, at_up):
+        """
+        Solve the QP with the given bounds active as equalities, exactly.
+
+        ``q_F = H_F^-1 A_F^T lam`` with ``(A_F H_F^-1 A_F^T) lam = b - A_fixed q_fixed``, then
+        two steps of iterative refinement on ``A_F q_F = b - A_fixed q_fixed``. Large models
+        use a sparse LU of the (block-banded) normal matrix, so the cost grows ~linearly.
+        Returns (q, lam).
+        """
         fixed = at_low | at_up
         free = ~fixed
-        qp = np.where(at_low, prob.lower, np.where(at_up, prob.upper, q))
+        q = np.where(at_low, prob.lower, prob.upper)
         a_free = prob.a_eq[:, free]
-        rhs = prob.b_eq - prob.a_eq[:, fixed] @ qp[fixed]
+        rhs = prob.b_eq - prob.a_eq[:, fixed] @ q[fixed]
         hinv = 1.0 / prob.h_diag[free]
-        mmat = (a_free * hinv) @ a_free.T
         try:
-            factor = cho_factor(mmat)
-            solve = partial(cho_solve, factor)
-        except np.linalg.LinAlgError:
-            pinv = np.linalg.pinv(mmat)
-            solve = pinv.__matmul__
-        q_free = hinv * (a_free.T @ solve(rhs))
-        for _ in range(2):  # iterative refinement on the equations themselves
-            q_free += hinv * (a_free.T @ solve(rhs - a_free @ q_free))
-        qp[free] = q_free
-        return qp
+            if self.n_eq > 96:
+                sp_free = sparse.csr_matrix(a_free)
+                mmat = (sp_free.multiply(hinv[None, :]) @ sp_free.T).tocsc()
+                diag = mmat.diagonal()
+                if not np.all(diag > 0):
+                    raise np.linalg.LinAlgError('singular normal matrix')
+                dsc = 1.0 / np.sqrt(diag)
+                lu = splu((sparse.diags(dsc) @ mmat @ sparse.diags(dsc)).tocsc())
+
+                def solve(vec):
+                    return dsc * lu.solve(dsc * vec)
+            else:
+                mmat = (a_free * hinv) @ a_free.T
+                solve = partial(np.linalg.solve, mmat)
+            lam = solve(rhs)
+            q_free = hinv * (a_free.T @ lam)
+            for _ in range(2):  # refine on the equations, accumulating q (not lam)
+                step = solve(rhs - a_free @ q_free)
+                q_free += hinv * (a_free.T @ step)
+                lam += step
+        except (np.linalg.LinAlgError, RuntimeError, ValueError):
+            mmat = (a_free * hinv) @ a_free.T
+            lam = np.linalg.lstsq(mmat, rhs, rcond=None)[0]
+            q_free = hinv * (a_free.T @ lam)
+        q[free] = q_free
+        return q, lam
+
+    def _kkt_violations(self, prob, q, lam, at_low, at_up):
+        """
+        Return boolean masks of KKT violations of an equality-QP solution.
+
+        (below lower, above upper, lower multiplier < 0, upper multiplier < 0); all empty
+        means the bounds and multiplier signs certify ``q`` optimal.
+        """
+        tol = 1e-9
+        free = ~(at_low | at_up)
+        below = free & (q < prob.lower - tol)
+        above = free & (q > prob.upper + tol)
+        hq = prob.h_diag * q
+        grad = hq - prob.a_eq.T @ lam  # = mu_lower - mu_upper on the active bounds
+        scale = 1e-9 * (np.abs(hq) + np.abs(prob.a_eq).T @ np.abs(lam))
+        return below, above, at_low & (grad < -scale), at_up & (grad > scale)
+
+    def _kkt_holds(self, prob, q, lam, at_low, at_up):
+        """Return True when bounds and multiplier signs certify ``q`` optimal."""
+        return not any(m.any() for m in self._kkt_violations(prob, q, lam, at_low, at_up))
+
+    def _solve_active_set(self, config, prob, max_changes=6):
+        """
+        Start from the previous goal's active set and repair it one bound at a time.
+
+        Each pass solves the equality QP exactly; the most violated bound joins the active
+        set, else the bound with the worst multiplier sign leaves it. Returns a result only
+        when the KKT conditions certify it optimal (and its residual is within tolerance),
+        else None.
+        """
+        at_low, at_up = (m.copy() for m in self._active)
+        for passes in range(max_changes):
+            q, lam = self._equality_qp(prob, at_low, at_up)
+            below, above, bad_low, bad_up = self._kkt_violations(prob, q, lam, at_low, at_up)
+            if below.any() or above.any():  # the most violated bound becomes active
+                gap = np.where(below, (prob.lower - q) / prob.lower, 0.0)
+                gap = np.maximum(gap, np.where(above, (q - prob.upper) / prob.upper, 0.0))
+                i = int(np.argmax(gap))
+                (at_low if below[i] else at_up)[i] = True
+                continue
+            if bad_low.any() or bad_up.any():  # the worst multiplier leaves the active set
+                grad = prob.h_diag * q - prob.a_eq.T @ lam
+                score = np.where(bad_low, -grad, 0.0) + np.where(bad_up, grad, 0.0)
+                i = int(np.argmax(score))
+                at_low[i] = at_up[i] = False
+                continue
+            result = self._finish(config, prob, np.clip(q, prob.lower, prob.upper), passes)
+            if not result.ok:
+                return None
+            result.extra['method'] = 'active-set'
+            self._active = (at_low, at_up)
+            return result
+        return None
 
     def solve(self, config):
         """
         Solve the inverse statics of a configuration.
 
-        A warm-started solve that fails (not converged, or polished residual above the
-        tolerance) is repeated once from a cold start before the failure is reported.
+        With ``reuse_active_set`` the previous goal's active bounds are tried first: the
+        equality QP on that active set is solved exactly and accepted only when the KKT
+        conditions certify it optimal. Otherwise the persistent, warm-started proxsuite QP
+        solves it and its active set is polished exactly. A warm-started proxsuite solve
+        that fails is repeated once from a cold start before the failure is reported.
 
         :param config: :class:`hedra_ik.kinematics.Configuration`
         :return: :class:`StaticsResult`
         """
-        was_warm = self._warm
-        result = self._solve_once(config)
-        if not result.ok and was_warm and result.extra.get('qp_ran'):
-            self._warm = False
-            result = self._solve_once(config)
-            result.extra['cold_retry'] = True
-        return result
-
-    def _solve_once(self, config):
-        model = self.model
         prob = self.problem(config)
         bad = np.nonzero(prob.lower > prob.upper)[0]
         if len(bad):
-            name = model.cable_names[bad[0]]
+            name = self.model.cable_names[bad[0]]
             return StaticsResult(False, 'INFEASIBLE',
                                  f'cable {name}: q_min {prob.lower[bad[0]]:g} N/m is above its '
                                  f'upper bound {prob.upper[bad[0]]:g} N/m (max tension or '
                                  'minimum rest length)')
+        if self.reuse_active_set and self._active is not None:
+            result = self._solve_active_set(config, prob)
+            if result is not None:
+                return result
+        was_warm = self._warm
+        result = self._solve_proxsuite(config, prob)
+        if result.code == 'SOLVER_ERROR' and result.q is not None:
+            # converged, but not exact enough: repair proxsuite's active set exactly
+            self._active = self._active_masks(prob, result.q)
+            repaired = self._solve_active_set(config, prob)
+            if repaired is not None:
+                repaired.extra.update(method='proxsuite+active-set')
+                return repaired
+        if result.code == 'INFEASIBLE' and was_warm and result.extra.get('qp_ran'):
+            self._warm = False  # a warm start can stall: confirm from a cold start
+            result = self._solve_proxsuite(config, prob)
+            result.extra['cold_retry'] = True
+        if result.ok:
+            self._active = self._active_masks(prob, result.q)
+        return result
+
+    def _solve_proxsuite(self, config, prob):
+        model = self.model
         try:
             res, scale = self._solve_qp(prob)
         except (RuntimeError, ValueError) as exc:
@@ -267,7 +382,7 @@ class StaticsSolver:
             return StaticsResult(False, 'SOLVER_ERROR', f'proxsuite failed: {exc}')
         status = res.info.status
         q = np.array(res.x) * scale
-        ran = {'qp_ran': True}
+        ran = {'qp_ran': True, 'method': 'proxsuite'}
         if status != _OUT.PROXQP_SOLVED or not np.all(np.isfinite(q)):
             self._warm = False
             pri = res.info.pri_res
@@ -280,12 +395,13 @@ class StaticsSolver:
         q = np.clip(q, prob.lower, prob.upper)
         result = self._finish(config, prob, q, res.info.iter)
         result.extra.update(ran)
-        if self.polish and result.residual > 0.1 * model.tolerances['residual']:
-            polished = self._polish(prob, q)
+        if self.polish:
+            masks = self._active_masks(prob, q)
+            polished, _ = self._equality_qp(prob, *masks)
             if np.all(polished >= prob.lower - 1e-9) and np.all(polished <= prob.upper + 1e-9):
                 better = self._finish(config, prob, np.clip(polished, prob.lower, prob.upper),
                                       res.info.iter)
-                if better.residual < result.residual:
+                if better.residual <= max(result.residual, 0.1 * model.tolerances['residual']):
                     better.extra.update(ran, polished=True)
                     result = better
         return result
