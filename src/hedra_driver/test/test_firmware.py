@@ -273,16 +273,25 @@ def test_handshake_and_reset_on_open(board):
 
 
 def test_loop_rate_measured_in_the_simulator(link, board):
-    """D13 is high during each loop step: 500 steps per simulated second, each under 2 ms."""
+    """
+    Check 500 loop steps per simulated second, each under 2 ms, and the RAM left.
+
+    D13 is high during each step; the runner times it and paints the SRAM at reset to find
+    the stack's peak.
+    """
     assert link.request(p.Enable(ALL)) == p.Ack(p.ENABLE)
     board.stats()  # the counters run from the reset at the open
-    t_end = time.monotonic() + 1.5
-    while time.monotonic() < t_end:  # moving motors and a busy link: the worst case
-        link.request(p.SetTargets((4000, -4000, 4000, -4000)))
+    st = link.status()
+    # moving motors and a busy link: the worst case; 1.5 s of simulated time
+    while st.uptime_ms < 1600:
+        st = link.request(p.SetTargets((4000, -4000, 4000, -4000)))
     stats = board.stats()
     assert stats['sim_ms'] >= 1400
     assert stats['loop_hz'] == pytest.approx(500.0, abs=2.0)
     assert stats['busy_max_us'] < 2000.0, stats
+    # static RAM + the stack's high-water mark (the runner paints the SRAM at reset)
+    assert 0 < stats['stack_peak'] < 1024 and stats['static_ram'] > 500, stats
+    assert stats['ram_free'] >= 0.3 * 8192, stats
     link.request(p.Disable(ALL))
 
 
@@ -309,11 +318,14 @@ def test_real_build_runs_and_stalls_without_motors(firmware):
 
 
 def test_runner_follows_wall_clock(link):
-    """With --realtime (the default) simulated ms are wall-clock ms."""
+    """With --realtime (the default) simulated time never runs ahead of the wall clock."""
     t0, a = time.monotonic(), link.status().uptime_ms
     time.sleep(1.0)
     t1, b = time.monotonic(), link.status().uptime_ms
-    assert (b - a) == pytest.approx((t1 - t0) * 1000.0, rel=0.15)
+    wall_ms = (t1 - t0) * 1000.0
+    # unpaced, the simulator runs 2-5x faster than real time on this kind of machine; it can
+    # fall behind only when the machine is short of CPU
+    assert 0.6 * wall_ms <= b - a <= 1.05 * wall_ms + 20
 
 
 def test_runner_exits_with_its_parent_and_removes_link(firmware, tmp_path):

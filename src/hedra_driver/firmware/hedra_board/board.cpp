@@ -3,6 +3,7 @@
 #include <Arduino.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <avr/sleep.h>
 #include <util/atomic.h>
 
 #include "config.h"
@@ -69,4 +70,17 @@ void board_loop()
   const uint32_t now = millis();
   protocol_poll(now);
   control_watchdog(now);
+
+  // Nothing to do until the next interrupt (loop tick, received byte, the 1 ms millis tick):
+  // idle sleep. The UART, timers and ADC keep running; `sei` then `sleep` is atomic, so an
+  // interrupt arriving in between still wakes the CPU at once.
+  set_sleep_mode(SLEEP_MODE_IDLE);
+  cli();
+  if (s_ticks == 0 && !Serial.available()) {
+    sleep_enable();
+    sei();
+    sleep_cpu();
+    sleep_disable();
+  }
+  sei();
 }

@@ -30,6 +30,8 @@
  *   STATS sim_ms=<simulated ms since reset> loops=<rising edges of D13>
  *         loop_hz=<steps per simulated second, first to latest step> busy_avg_us=<mean step>
  *         busy_max_us=<longest step> rx=<bytes to the MCU> tx=<bytes from the MCU>
+ *         static_ram=<.data + .bss> stack_peak=<deepest stack since reset> ram_free=<rest>
+ * (the runner paints the SRAM at each reset; stack_peak is where the paint was overwritten)
  * D13 is high while the firmware's position loop runs, so these are measured, not assumed.
  * Everything libsimavr prints goes to stderr.
  *
@@ -61,9 +63,13 @@
 
 #define MOTORS 4
 #define F_CPU_HZ 16000000u
-#define SERVICE_CYCLES 1600u   /* 100 us of simulated time between I/O services */
+#define SERVICE_CYCLES 4000u   /* 250 us of simulated time between I/O services (about 3
+                                  bytes at 115200 baud; the UART fifo holds 64) */
+#define SLOW_EVERY 40          /* port open/close, parent, control: every 10 ms */
 #define RING 8192
 #define UCSR0B_ADDR 0xC1
+#define RAM_START 0x200 /* ATmega2560: SRAM after the 512 I/O addresses */
+#define PAINT 0xA5
 #define RXEN0_BIT 4
 
 /* Pins the runner drives (see ../hedra_board/pins.h). SF of motor m: D34..D37 = PC3..PC0.
@@ -112,6 +118,7 @@ static int g_event_count;
 static uint64_t g_reset_cycle;
 static uint64_t g_loops, g_busy_count, g_busy_sum, g_busy_max, g_rise_cycle;
 static uint64_t g_first_rise;
+static uint32_t g_static_end; /* first SRAM address above .data + .bss */
 static uint64_t g_rx_bytes, g_tx_bytes;
 
 static void logf_(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
@@ -220,9 +227,26 @@ static void drive_inputs(void)
     drive_port(kJamPort, kJamBit, g_jam, 1); /* jam: active low */
 }
 
+/* Fills the SRAM with a pattern: what the firmware never writes (above .bss, below the
+ * deepest stack frame) keeps it, so the stack's high-water mark can be read later. */
+static void paint_ram(void)
+{
+    for (uint32_t a = RAM_START; a <= g_avr->ramend; a++)
+        g_avr->data[a] = PAINT;
+}
+
+static unsigned stack_peak(void)
+{
+    uint32_t a = g_static_end;
+    while (a <= g_avr->ramend && g_avr->data[a] == PAINT)
+        a++;
+    return (unsigned)(g_avr->ramend + 1 - a);
+}
+
 static void mcu_reset(const char *why)
 {
     avr_reset(g_avr);
+    paint_ram();
     g_reset_cycle = g_avr->cycle;
     g_xon = 1;
     g_loops = g_busy_count = g_busy_sum = g_busy_max = g_rise_cycle = 0;
@@ -243,10 +267,11 @@ static void print_stats(void)
         g_busy_count ? (double)g_busy_sum / (double)g_busy_count * 1e6 / F_CPU_HZ : 0.0;
     fprintf(g_out,
             "STATS sim_ms=%llu loops=%llu loop_hz=%.1f busy_avg_us=%.1f busy_max_us=%.1f "
-            "rx=%llu tx=%llu\n",
+            "rx=%llu tx=%llu static_ram=%u stack_peak=%u ram_free=%u\n",
             (unsigned long long)ms, (unsigned long long)g_loops, hz, avg_us,
             (double)g_busy_max * 1e6 / F_CPU_HZ, (unsigned long long)g_rx_bytes,
-            (unsigned long long)g_tx_bytes);
+            (unsigned long long)g_tx_bytes, (unsigned)(g_static_end - RAM_START), stack_peak(),
+            (unsigned)(g_avr->ramend + 1 - g_static_end) - stack_peak());
     fflush(g_out);
 }
 
@@ -419,6 +444,14 @@ static void pump_pty(void)
 
 /* --- main --------------------------------------------------------------------------- */
 
+/* The firmware idles in SLEEP between interrupts; libsimavr then skips to the next timer
+ * event and calls this. Its default usleep()s; the runner paces time itself. */
+static void sleep_nothing(avr_t *avr, avr_cycle_count_t how_long)
+{
+    (void)avr;
+    (void)how_long;
+}
+
 static void on_signal(int sig)
 {
     (void)sig;
@@ -506,7 +539,9 @@ int main(int argc, char **argv)
     avr_init(g_avr);
     fw.frequency = F_CPU_HZ;
     avr_load_firmware(g_avr, &fw);
+    g_static_end = RAM_START + fw.datasize + fw.bsssize;
     g_avr->frequency = F_CPU_HZ;
+    g_avr->sleep = sleep_nothing;
 
     uint32_t flags = 0;
     avr_ioctl(g_avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
@@ -550,30 +585,35 @@ int main(int argc, char **argv)
     logf_("%s on %s (%s)", elf, path, realtime ? "real time" : "free running");
 
     uint64_t wall0 = now_ns(), cycle0 = g_avr->cycle;
+    unsigned slow = 0;
     while (!g_stop) {
-        if (getppid() != parent)
-            break;
-        int open_now = slave_is_open();
-        if (open_now && !g_client_open) {
-            g_client_open = 1;
-            if (reset_on_open) {
-                /* What the client writes meanwhile waits in g_rx and reaches the UART
-                 * once the firmware has enabled its receiver. */
-                sleep_ns((uint64_t)boot_ms * 1000000ull);
-                mcu_reset("port opened");
+        /* Every 10 ms of simulated time (and while paused): the port, the parent, commands. */
+        if (++slow >= SLOW_EVERY || !g_client_open) {
+            slow = 0;
+            if (getppid() != parent)
+                break;
+            int open_now = slave_is_open();
+            if (open_now && !g_client_open) {
+                g_client_open = 1;
+                if (reset_on_open) {
+                    /* What the client writes meanwhile waits in g_rx and reaches the UART
+                     * once the firmware has enabled its receiver. */
+                    sleep_ns((uint64_t)boot_ms * 1000000ull);
+                    mcu_reset("port opened");
+                }
+                wall0 = now_ns();
+                cycle0 = g_avr->cycle;
+            } else if (!open_now && g_client_open) {
+                g_client_open = 0;
+                g_tx.head = g_tx.tail = 0;
+                g_rx.head = g_rx.tail = 0;
+                logf_("port closed");
             }
-            wall0 = now_ns();
-            cycle0 = g_avr->cycle;
-        } else if (!open_now && g_client_open) {
-            g_client_open = 0;
-            g_tx.head = g_tx.tail = 0;
-            g_rx.head = g_rx.tail = 0;
-            logf_("port closed");
-        }
-        read_control();
-        if (!g_client_open && reset_on_open) {
-            sleep_ns(2000000); /* paused until the next open resets the MCU */
-            continue;
+            read_control();
+            if (!g_client_open && reset_on_open) {
+                sleep_ns(2000000); /* paused until the next open resets the MCU */
+                continue;
+            }
         }
 
         uint64_t until = g_avr->cycle + SERVICE_CYCLES;
