@@ -1,8 +1,10 @@
 """
 Grasp action tests over rclpy: gripper_node against FakeDriverNode (an in-test driver).
 
-The real hedra_driver driver_node had not landed when these were written, so the peer is
-``fake_driver.FakeDriverNode``: the driver's topics over this package's gripper plant.
+The peer is ``fake_driver.FakeDriverNode`` (the driver's topics over this package's gripper
+plant, no serial link), so that these run without hedra_driver and can script faults and
+silence exactly; ``test_with_driver.py`` runs the main cases against the real driver_node and
+mock board over a pty.
 """
 
 import threading

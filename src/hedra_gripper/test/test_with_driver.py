@@ -1,0 +1,171 @@
+"""
+Grasp action tests against the real driver: hedra_driver's driver_node + MockBoard over a pty.
+
+The mock board runs hedra_driver's DC motor plants on motors 0-2 and this package's
+GripperPlant on motor 3 (``MockBoard(plants=[...])``).  Skipped when hedra_driver (its
+driver_node and mock_board) is not importable.
+"""
+
+import os
+import threading
+import time
+
+from action_msgs.msg import GoalStatus
+from hedra_gripper.plant import GripperPlant, make_object
+from hedra_msgs.action import Grasp
+from hedra_msgs.msg import GripperState
+import pytest
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from std_srvs.srv import SetBool
+import yaml
+
+driver_node = pytest.importorskip('hedra_driver.driver_node')
+mock_board = pytest.importorskip('hedra_driver.mock_board')
+from hedra_driver.plant import DCMotorPlant  # noqa: E402, I100
+
+TIMEOUT = 20.0
+DOMAIN_ID = 50 + os.getpid() % 50  # private to this process: other suites run meanwhile
+
+# The gripper entry as in hedra_driver/config/calibration.yaml; arm actuators held still.
+CALIBRATION = {'schema': 'hedra.calibration/1', 'actuators': {
+    name: {'motor': i, 'pulley_radius': 0.006, 'rest_length_at_zero': 0.30,
+           'min_rest_length': 0.29, 'max_rest_length': 0.31, 'max_cable_speed': 0.03,
+           'tension_per_amp': 29.0, 'free_current': 0.05, 'max_current': 1.5}
+    for i, name in enumerate(['a0', 'a1', 'a2'])}}
+CALIBRATION['actuators']['gripper'] = {
+    'motor': 3, 'command': 'actuator', 'pulley_radius': 0.005, 'gear_ratio': 156,
+    'counts_per_motor_rev': 20, 'counting_mode': 'x1', 'direction': 1, 'zero_offset': 0,
+    'rest_length_at_zero': 0.10, 'min_rest_length': 0.08, 'max_rest_length': 0.10,
+    'max_cable_speed': 0.02, 'tension_per_amp': 35.0, 'free_current': 0.08,
+    'max_current': 1.0}
+
+
+def wait_for(predicate, timeout=TIMEOUT):
+    """Poll predicate() until true or timeout; return its last value."""
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return predicate()
+
+
+class DriverRig:
+    """Mock board on a pty, driver_node (configured, active, enabled), gripper_node."""
+
+    def __init__(self, tmp_path, obj=None):
+        """Start the board and all nodes; enable the motors."""
+        from hedra_gripper.gripper_node import GripperNode
+        cal = tmp_path / 'calibration.yaml'
+        cal.write_text(yaml.safe_dump(CALIBRATION))
+        self.plant = GripperPlant(obj=obj)
+        self.board = mock_board.MockBoard(
+            plants=[DCMotorPlant() for _ in range(3)] + [self.plant],
+            link=str(tmp_path / 'board'))
+        self.board.start()
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.driver = driver_node.DriverNode(context=self.context, parameter_overrides=[
+            Parameter('port', value=str(tmp_path / 'board')),
+            Parameter('calibration_file', value=str(cal)),
+            Parameter('connect_timeout', value=5.0)])
+        self.node = GripperNode(context=self.context, parameter_overrides=[
+            Parameter('joint_state_timeout', value=2.0),
+            Parameter('board_status_timeout', value=2.0)])
+        self.peer = rclpy.create_node('gripper_test_peer', context=self.context)
+        self.client = ActionClient(self.peer, Grasp, '/hedra/gripper/grasp')
+        self.states = []
+        self.peer.create_subscription(GripperState, '/hedra/gripper/state',
+                                      self.states.append, 10)
+        # The driver on its own single-threaded executor, as its own tests run it; the
+        # gripper node (whose action execute loop waits) on a multi-threaded one.
+        self.driver_executor = SingleThreadedExecutor(context=self.context)
+        self.driver_executor.add_node(self.driver)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        for n in (self.node, self.peer):
+            self.executor.add_node(n)
+        from rclpy.lifecycle import TransitionCallbackReturn
+        assert self.driver.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert self.driver.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        self.threads = [threading.Thread(target=e.spin, daemon=True)
+                        for e in (self.driver_executor, self.executor)]
+        for t in self.threads:
+            t.start()
+        enable = self.peer.create_client(SetBool, '/driver_node/enable')
+        assert enable.wait_for_service(timeout_sec=TIMEOUT)
+        future = enable.call_async(SetBool.Request(data=True))
+        assert wait_for(future.done) and future.result().success, future.result()
+        assert self.client.wait_for_server(timeout_sec=TIMEOUT)
+        assert wait_for(lambda: self.states and self.states[-1].state
+                        == GripperState.STATE_OPEN), self.states[-1:]
+
+    def grasp(self, position, max_effort=0.0, timeout=TIMEOUT):
+        """Send a goal and wait for (status, result)."""
+        future = self.client.send_goal_async(Grasp.Goal(position=position,
+                                                        max_effort=max_effort))
+        assert wait_for(future.done) and future.result().accepted
+        result = future.result().get_result_async()
+        assert wait_for(result.done, timeout)
+        return result.result().status, result.result().result
+
+    def close(self):
+        """Tear everything down."""
+        self.executor.shutdown(timeout_sec=2.0)
+        self.driver_executor.shutdown(timeout_sec=2.0)
+        self.client.destroy()
+        for n in (self.peer, self.node, self.driver):
+            n.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        for t in self.threads:
+            t.join(timeout=5.0)
+        self.board.stop()
+
+
+@pytest.fixture
+def rig(tmp_path):
+    """Build a DriverRig; close it after the test."""
+    rigs = []
+
+    def make(obj=None):
+        rigs.append(DriverRig(tmp_path, obj))
+        return rigs[-1]
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def test_close_on_nothing_then_open(rig):
+    r = rig()
+    status, res = r.grasp(0.0)
+    assert status == GoalStatus.STATUS_SUCCEEDED, res.message
+    assert res.reached_goal and not res.stalled and res.position < 0.0025
+    assert r.plant.aperture < 0.003
+    status, res = r.grasp(1.0)
+    assert status == GoalStatus.STATUS_SUCCEEDED and res.reached_goal
+    assert r.plant.aperture > 0.043
+
+
+def test_close_on_ball_stalls_near_its_size(rig):
+    r = rig(make_object('ball'))
+    status, res = r.grasp(0.0)
+    assert status == GoalStatus.STATUS_SUCCEEDED, res.message
+    assert res.stalled and not res.reached_goal
+    assert r.plant.obj.radius - 0.008 < res.position < r.plant.obj.radius
+    time.sleep(1.0)  # holding through the driver: no board fault latches
+    assert r.board.status().motors[3].faults == 0
+    assert r.plant.can_lift()
+
+
+def test_abort_on_board_fault(rig):
+    r = rig()
+    future = r.client.send_goal_async(Grasp.Goal(position=0.0, max_effort=0.0))
+    assert wait_for(future.done) and future.result().accepted
+    assert wait_for(lambda: r.plant.aperture < 0.040)
+    r.board.driver_fault(3)  # MC33926 status flag on the gripper motor
+    result = future.result().get_result_async()
+    assert wait_for(result.done)
+    assert result.result().status == GoalStatus.STATUS_ABORTED
+    message = result.result().result.message
+    assert 'FAULT' in message or 'fault' in message, message
