@@ -13,6 +13,8 @@ hedra_sim benchmark: real-time factor, settle time per check, and the settle err
 2. ``hedra-sim check`` on the IK's solutions of the paper_sim goal set, from the predicted
    poses and from the reference: settle time (simulated, wall) and error table.
 3. prototype with passive cables at their as-built rest lengths (what the real robot does).
+4. ``--closed-loop``: goal -> ik_node -> driver_node -> hedra-sim-board -> physics over
+   rclpy (three processes), paper_sim and prototype goals; ground truth vs goal.
 """
 
 import argparse
@@ -30,11 +32,10 @@ sys.path.insert(0, os.path.join(HERE, '..', 'src', 'hedra_sim'))
 
 from hedra_driver import protocol as p  # noqa: E402
 from hedra_driver.board import BoardLogic  # noqa: E402
-from hedra_driver.mock_board import MockBoard  # noqa: E402
 from hedra_ik.solver import IKSolver  # noqa: E402
 from hedra_sim.mjcf import HedraSim  # noqa: E402
 from hedra_sim.settle import check_document, robot_from_document  # noqa: E402
-from hedra_sim.sim_board import COUNTS_PER_REV, SimRobot  # noqa: E402
+from hedra_sim.sim_board import make_board, SimRobot  # noqa: E402
 
 PAPER_SHAPES = (
     [(0.0, 0.0, 0.0, 0.0)]
@@ -104,8 +105,7 @@ def rtf_achieved(profile, seconds, loop_hz=500, baud=1000000, poll_hz=50.0):
     """Return (achieved RTF, STATUS replies per second) of the pty board under a host."""
     import serial
     world = SimRobot(profile)
-    board = MockBoard(plants=world.plants, baud=baud, counts_per_rev=COUNTS_PER_REV,
-                      loop_hz=loop_hz, tick_hook=world.tick)
+    board = make_board(world, baud=baud, loop_hz=loop_hz)
     board.start()
     replies = 0
     try:
@@ -126,7 +126,7 @@ def rtf_achieved(profile, seconds, loop_hz=500, baud=1000000, poll_hz=50.0):
         port.close()
     finally:
         board.stop()
-    return world.real_time_factor(), rate
+    return world.real_time_factor(), rate, board.clock.dropped
 
 
 def check_table(profile, shapes, as_built=False):
@@ -179,12 +179,61 @@ def summary(rows):
               ' within 2 mm / 1°')
 
 
+CLOSED_LOOP = {
+    'paper_sim': [(45.0, 60.0, 10.0, 0.1), (90.0, 0.0, 0.0, 0.0), (0.0, 0.0, -30.0, 0.3),
+                  (75.0, 210.0, -30.0, 0.1)],
+    'prototype': [(0.0, 0.0, 0.0, 0.0), (20.0, 0.0, 0.0, 0.0), (45.0, 90.0, 0.0, 0.0),
+                  (0.0, 0.0, 30.0, 0.0), (0.0, 0.0, 0.0, 0.1)],
+}
+
+
+def closed_loop(timeout):
+    """Print the closed-loop table (one set of processes per profile, goals in turn)."""
+    import tempfile
+    import rclpy
+    from hedra_sim import closed_loop as cl
+    print('\nClosed loop (goal -> ik_node -> driver_node -> hedra-sim-board -> physics, '
+          f'driver {cl.DRIVER_PARAMS}, tolerance 5 mm / 2°, hold 2 s):\n')
+    print('| profile | bend° | dir° | twist° | c | reached | time to reach s | worst while '
+          'holding | final ee vs goal |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    for profile, shapes in CLOSED_LOOP.items():
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        with tempfile.TemporaryDirectory() as work:
+            procs = cl.start_processes(work, profile)
+            try:
+                for s in shapes:
+                    res = cl.watch_goal(ctx, cl.shape_goal(profile, *s), timeout=timeout)
+                    held = res['held']
+                    held_txt = '-' if held is None else \
+                        f'{held[0] * 1000:.2f} mm / {math.degrees(held[1]):.2f}°'
+                    final = res['final']
+                    final_txt = '-' if final is None else \
+                        f'{final[0] * 1000:.2f} mm / {math.degrees(final[1]):.2f}°'
+                    reach = '-' if res['reach_time'] is None else f'{res["reach_time"]:.1f}'
+                    print(f'| {profile} | {s[0]:g} | {s[1]:g} | {s[2]:g} | {s[3]:g} | '
+                          f'{"yes" if res["reached"] else "no"} | {reach} | {held_txt} | '
+                          f'{final_txt} |', flush=True)
+            finally:
+                cl.stop_processes(procs)
+        ctx.try_shutdown()
+
+
 def main():
     """Run the benchmark and print markdown."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     ap.add_argument('--seconds', type=float, default=5.0, help='simulated s per RTF run')
     ap.add_argument('--pty-seconds', type=float, default=5.0, help='wall s of the pty run')
+    ap.add_argument('--closed-loop', action='store_true', help='also run the closed loop')
+    ap.add_argument('--only-closed-loop', action='store_true', help='run only the closed loop')
+    ap.add_argument('--closed-loop-timeout', type=float, default=30.0,
+                    help='longest wait for one closed-loop goal, s')
     args = ap.parse_args()
+    if args.only_closed_loop:
+        print(f'Machine: {machine()}')
+        closed_loop(args.closed_loop_timeout)
+        return 0
     print(f'Machine: {machine()}')
     print('\nReal-time factor (N = 6), simulated seconds per wall second:\n')
     print('| profile | motors | time step | physics only | capacity (BoardLogic + motors '
@@ -193,10 +242,10 @@ def main():
     for profile in ('paper_sim', 'prototype'):
         phys, dt = rtf_physics(profile, args.seconds)
         cap = rtf_capacity(profile, args.seconds)
-        ach, rate = rtf_achieved(profile, args.pty_seconds)
+        ach, rate, dropped = rtf_achieved(profile, args.pty_seconds)
         motors = len(SimRobot(profile).plants)
         print(f'| {profile} | {motors} | {dt * 1e6:.1f} µs | {phys:.2f} | {cap:.2f} | '
-              f'{ach:.3f} ({rate:.1f} STATUS/s) |')
+              f'{ach:.3f} ({rate:.1f} STATUS/s, {dropped:.3f} s given up) |')
     rows = check_table('paper_sim', PAPER_SHAPES)
     print_table(rows, 'paper_sim: `hedra-sim check` on the IK solutions (document rest lengths '
                 'for every cable), tolerance 2 mm / 1°:')
@@ -207,6 +256,8 @@ def main():
                 'as-built rest lengths, only a0 a1 a2 follow the IK):')
     print()
     summary(rows)
+    if args.closed_loop:
+        closed_loop(args.closed_loop_timeout)
     return 0
 
 

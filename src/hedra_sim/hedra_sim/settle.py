@@ -109,8 +109,9 @@ def robot_from_document(doc, profile=None):
 
     :param doc: ``hedra.solution/1`` dict
     :param profile: optional profile (name, YAML path or dict) to use instead of the
-        document's ``profile`` name; without it a built-in name is loaded, and any other
-        name is rebuilt from the document's ``model`` section
+        document's ``profile`` name; without it a built-in name is loaded, and a document
+        that does not match it (overridden fields) or names another profile is rebuilt
+        from its ``model`` section with :class:`RobotModel` (and checked against it)
     :raises ValueError: when the document is not a solution or its model disagrees
     """
     if doc.get('schema') != 'hedra.solution/1':
@@ -118,12 +119,23 @@ def robot_from_document(doc, profile=None):
     section = doc['model']
     if profile is not None:
         robot = RobotModel.from_profile(profile)
-    elif doc.get('profile') in PROFILES:
-        robot = RobotModel.from_profile(doc['profile'])
+        verify_model_section(robot, section)
+        return robot
+    name = doc.get('profile') or 'custom'
+    if name in PROFILES:
+        robot = RobotModel.from_profile(name)
+        try:
+            verify_model_section(robot, section)
+            return robot
+        except ValueError as exc:
+            first = exc  # a built-in name with overrides: rebuild from the document
     else:
-        robot = RobotModel.from_profile(
-            _profile_from_model_section(doc.get('profile') or 'custom', section))
-    verify_model_section(robot, section)
+        first = None
+    robot = RobotModel.from_profile(_profile_from_model_section(name, section))
+    try:
+        verify_model_section(robot, section)
+    except ValueError:
+        raise (first or ValueError(f'model: cannot rebuild profile {name!r}')) from None
     return robot
 
 

@@ -23,9 +23,12 @@ when the calibration names a ``gripper`` actuator and hedra_gripper is installed
 Passive cables keep their as-built rest lengths (the IK's reference solution).
 
 Executable ``hedra-sim-board``: prints ``PTY <path>`` first (like ``hedra-mock-board``),
-then serves until stdin closes or SIGTERM.  Stdin takes the mock board's fault commands
-plus ``stats`` (prints ``STATS sim_time=.. wall_time=.. rtf=..``) and ``pose``.  With
-``--ros`` it also publishes ``/hedra/sim/ee_pose`` and ``/hedra/sim/markers``.
+then serves until stdin closes or SIGTERM.  The board runs on the wall clock; when the
+machine cannot keep up it gives up time (:class:`LaggingClock`) rather than stalling its
+replies.  Stdin takes the mock board's fault commands plus ``stats`` (prints
+``STATS sim_time=.. ticks=.. rtf=.. dropped=..``: the real-time factor achieved and the
+wall time given up) and ``pose`` (the ground-truth end-effector pose).  With ``--ros`` it
+also publishes ``/hedra/sim/ee_pose`` and ``/hedra/sim/markers``.
 """
 
 import argparse
@@ -36,7 +39,7 @@ import sys
 import threading
 import time
 
-from hedra_driver.mapping import load_calibration, parse_calibration
+from hedra_driver.mapping import Calibration, load_calibration, parse_calibration
 from hedra_driver.mock_board import apply_command, MockBoard
 from hedra_driver.plant import DCMotorPlant
 from hedra_ik.model import RobotModel
@@ -102,6 +105,8 @@ def sim_calibration(robot, reference_rest_lengths, drive, gripper=False):
             'counts_per_motor_rev': COUNTS_PER_REV, 'counting_mode': 'x1', 'direction': 1,
             'zero_offset': 0, 'rest_length_at_zero': 0.1, 'min_counts': 0,
             'max_counts': 2000, 'max_cable_speed': 0.02, 'max_current': 1.5}
+        if hasattr(Calibration, 'cable_actuators'):  # the driver's mapping knows 'command'
+            actuators['gripper']['command'] = 'actuator'  # moved by ActuatorCommand only
     return {'schema': 'hedra.calibration/1', 'actuators': actuators}
 
 
@@ -263,6 +268,52 @@ class SimRobot:
             return self._snapshot
 
 
+class LaggingClock:
+    """
+    Wall clock for the board that gives up time instead of catching up when starved.
+
+    The board's loop runs every tick between its last time and ``clock()``; on a loaded
+    machine a long catch-up (up to 2000 ticks in one go) would leave the host without a
+    reply for seconds.  This clock follows the wall clock but never runs more than
+    ``max_lag`` ahead of the board's loop: when the physics cannot keep up, simulated time
+    slows down (the real-time factor drops below 1, see :meth:`SimRobot.real_time_factor`)
+    and replies stay prompt.
+    """
+
+    def __init__(self, max_lag=0.02):
+        """Create it; attach the board's logic with :attr:`logic` once it exists."""
+        self.max_lag = float(max_lag)
+        self.logic = None
+        self._wall = time.monotonic()
+        self._now = self._wall
+        self.dropped = 0.0  # s of wall time given up
+
+    def __call__(self):
+        """Return the board's time now, s."""
+        wall = time.monotonic()
+        now = self._now + (wall - self._wall)
+        self._wall = wall
+        if self.logic is not None and now > self.logic.time + self.max_lag:
+            limit = max(self._now, self.logic.time + self.max_lag)
+            self.dropped += now - limit
+            now = limit
+        self._now = now
+        return now
+
+
+def make_board(world, baud=1000000, link=None, loop_hz=500, max_lag=0.02, on_pty=None):
+    """
+    Return the driver's :class:`MockBoard` over ``world``'s plants (not started).
+
+    Its loop steps the physics (``tick_hook``) on a :class:`LaggingClock`.
+    """
+    clock = LaggingClock(max_lag=max_lag)
+    board = MockBoard(plants=world.plants, baud=baud, link=link, counts_per_rev=COUNTS_PER_REV,
+                      loop_hz=loop_hz, tick_hook=world.tick, on_pty=on_pty, clock=clock)
+    clock.logic = board.logic
+    return board
+
+
 def _say(lock, text):
     with lock:
         sys.stdout.write(text + '\n')
@@ -279,6 +330,9 @@ def build_parser():
     ap.add_argument('--baud', type=int, default=1000000, help='pacing rate, bit/s')
     ap.add_argument('--link', help='keep this symlink pointing at the pty')
     ap.add_argument('--loop-hz', type=int, default=500, help='board loop (physics) rate')
+    ap.add_argument('--max-lag', type=float, default=0.02,
+                    help='longest the physics may fall behind the wall clock before time '
+                    'is given up (real-time factor < 1), s')
     ap.add_argument('--ros', action='store_true',
                     help='publish /hedra/sim/ee_pose and /hedra/sim/markers')
     ap.add_argument('--ros-rate', type=float, default=30.0, help='ee_pose rate, Hz')
@@ -309,9 +363,9 @@ def main(argv=None):
         with open(tmp, 'w', encoding='utf-8') as stream:
             yaml.safe_dump(doc, stream, sort_keys=False)
         os.replace(tmp, args.write_calibration)
-    board = MockBoard(plants=world.plants, baud=args.baud, link=args.link,
-                      counts_per_rev=COUNTS_PER_REV, loop_hz=args.loop_hz,
-                      tick_hook=world.tick, on_pty=lambda path: _say(out_lock, f'PTY {path}'))
+    board = make_board(world, baud=args.baud, link=args.link, loop_hz=args.loop_hz,
+                       max_lag=args.max_lag, on_pty=lambda path: _say(out_lock, f'PTY {path}'))
+    clock = board.clock
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -328,7 +382,8 @@ def main(argv=None):
             cmd = line.strip().lower()
             if cmd == 'stats':
                 _say(out_lock, f'STATS sim_time={world.sim_time:.3f} '
-                     f'ticks={world.ticks} rtf={world.real_time_factor():.3f}')
+                     f'ticks={world.ticks} rtf={world.real_time_factor():.3f} '
+                     f'dropped={clock.dropped:.3f}')
             elif cmd == 'pose':
                 snap = world.latest()
                 _say(out_lock, 'POSE ' + ' '.join(

@@ -151,11 +151,14 @@ def test_ik_cli_solutions_check_through_both_clis(tmp_path, capsys, paper_solver
     capsys.readouterr()
     assert ik_cli.main(['solve', '--profile', 'paper_sim', '--goals', goals_path,
                         '--json']) == 0
-    solutions = _write(tmp_path, 'solutions.json', json.loads(capsys.readouterr().out))
-    for extra in ([], ['--from-reference']):
+    docs = json.loads(capsys.readouterr().out)
+    # Every goal from the predicted poses; every third from the reference (all of them
+    # settle from the reference in test_paper_sim_goals_settle_on_target).
+    for docs_used, extra in ((docs, []), (docs[::3], ['--from-reference'])):
+        solutions = _write(tmp_path, 'solutions.json', docs_used)
         assert cli.main(['check', solutions, '--json'] + extra) == 0
         reports = json.loads(capsys.readouterr().out)
-        assert len(reports) == len(PAPER_SHAPES)
+        assert len(reports) == len(docs_used)
         for report in reports:
             assert report['ee']['error_vs_goal']['position_m'] <= TOL_M
             assert report['ee']['error_vs_goal']['angle_rad'] <= TOL_RAD
@@ -173,3 +176,16 @@ def test_prototype_as_built_passive_cables_limit_the_reach(proto_solver):
     # The three actuators (K_a = 2000 N/m) cannot bend the stiffer passive network.
     assert report['ee']['error_vs_goal']['angle_rad'] > math.radians(10.0)
     assert not report['ok']
+
+
+@pytest.mark.parametrize('overrides', [{'n_bodies': 12}, {'n_bodies': 4, 'k_saddle': 1e5}])
+def test_overridden_profiles_are_rebuilt_from_the_document(overrides):
+    from hedra_ik.solver import IKSolver
+    solver = IKSolver('paper_sim', overrides)
+    doc = shape_goal(solver, (45.0, 30.0, 0.0, 0.1)).to_document()
+    assert doc['profile'] == 'paper_sim'  # the name alone does not say which robot
+    robot = robot_from_document(doc)
+    assert robot.n_bodies == solver.model.n_bodies
+    _assert_within(check_document(doc, from_reference=overrides['n_bodies'] < 6))
+    with pytest.raises(ValueError):
+        robot_from_document(doc, profile='paper_sim')  # an explicit mismatching profile
