@@ -1,0 +1,116 @@
+"""
+Bringup profiles: where they live and how they are read (plain Python, no rclpy).
+
+A profile is a ROS 2 parameters file (``config/<name>.yaml``) with one section per node
+(``ik_node``, ``driver_node``, ``gripper_node``).  Installed to
+``share/hedra_bringup/config``; when the package is not installed (tests from the source
+tree) the source ``config/`` is used.  A bare file name given as the driver's
+``calibration_file`` is looked up in the same directory.
+"""
+
+import os
+
+import yaml
+
+NODES = ('ik_node', 'driver_node', 'gripper_node')
+PROFILES = ('paper_sim', 'prototype')
+HARDWARE = ('real', 'mock', 'sim')
+
+
+class ProfileError(ValueError):
+    """A bringup profile that cannot be used; the message names the file and the field."""
+
+
+def source_config_dir():
+    """Return the ``config/`` directory of the source tree."""
+    return os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), '..',
+                                         'config'))
+
+
+def config_dir():
+    """Return the installed ``share/hedra_bringup/config`` (else the source ``config/``)."""
+    try:
+        from ament_index_python.packages import (get_package_share_directory,
+                                                 PackageNotFoundError)
+    except ImportError:  # pragma: no cover - ament_index comes with rclpy
+        return source_config_dir()
+    try:
+        path = os.path.join(get_package_share_directory('hedra_bringup'), 'config')
+    except PackageNotFoundError:
+        return source_config_dir()
+    return path if os.path.isdir(path) else source_config_dir()
+
+
+def resolve(name, directory=None):
+    """
+    Return the path of a config file: an existing path as is, else ``directory/name``.
+
+    :param name: file name (``prototype_calibration.yaml``) or path
+    :param directory: where to look for a bare name (default :func:`config_dir`)
+    """
+    if os.path.isabs(name) or os.path.exists(name):
+        return os.path.abspath(name)
+    return os.path.join(directory or config_dir(), name)
+
+
+def profile_path(profile):
+    """
+    Return the parameters file of a profile name (``paper_sim``) or a YAML path.
+
+    :raises ProfileError: when no such file exists
+    """
+    if profile.endswith(('.yaml', '.yml')) or os.sep in profile:
+        path = os.path.abspath(profile)
+    else:
+        path = os.path.join(config_dir(), profile + '.yaml')
+    if not os.path.isfile(path):
+        raise ProfileError(f'profile {profile!r}: no file {path} (built in: '
+                           f'{", ".join(PROFILES)}, or a YAML path)')
+    return path
+
+
+def _flatten(prefix, values, out):
+    for key, value in values.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            _flatten(name + '.', value, out)
+        else:
+            out[name] = value
+    return out
+
+
+def load_parameters(path):
+    """
+    Read a parameters file into ``{node: {parameter: value}}`` (nested keys dotted).
+
+    :raises ProfileError: when the file is not ``node: {ros__parameters: {...}}`` for every
+        node of :data:`NODES`
+    """
+    try:
+        with open(path, encoding='utf-8') as stream:
+            data = yaml.safe_load(stream)
+    except (OSError, yaml.YAMLError) as exc:
+        raise ProfileError(f'{path}: {exc}') from None
+    if not isinstance(data, dict):
+        raise ProfileError(f'{path}: not a mapping of node names')
+    out = {}
+    for node, section in data.items():
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'),
+                                                           dict):
+            raise ProfileError(f'{path}: {node}: needs a ros__parameters mapping')
+        out[node] = _flatten('', section['ros__parameters'], {})
+    missing = [n for n in NODES if n not in out]
+    if missing:
+        raise ProfileError(f'{path}: no section for {", ".join(missing)}')
+    return out
+
+
+def driver_calibration(parameters, directory=None):
+    """Return the absolute calibration path named by a profile's driver section."""
+    name = parameters['driver_node'].get('calibration_file', '')
+    if not name:
+        raise ProfileError('driver_node.calibration_file: empty (name the drive train)')
+    path = resolve(name, directory)
+    if not os.path.isfile(path):
+        raise ProfileError(f'driver_node.calibration_file: no file {path}')
+    return path

@@ -1,0 +1,213 @@
+"""
+The HEDRA graph in one process: ik_node, driver_node and gripper_node on one executor.
+
+:class:`HedraGraph` reads a bringup profile (``config/<profile>.yaml``), starts the mock or
+simulated board as a child process when asked (:mod:`hedra_bringup.boards`), creates the
+three nodes in its own rclpy context with the profile as their ``--params-file`` (port,
+baud and calibration overridden), spins them on a :class:`MultiThreadedExecutor` in a
+background thread, drives the driver's lifecycle (configure: open the port and handshake;
+activate) and enables the motors through ``/driver_node/enable`` when asked.
+:meth:`HedraGraph.stop` disables the motors, closes the port (driver shutdown transition),
+destroys the nodes and stops and reaps the board.
+"""
+
+import os
+import tempfile
+import threading
+import time
+
+from hedra_driver.driver_node import DriverNode
+from hedra_gripper.gripper_node import GripperNode
+from hedra_ik.ik_node import IKNode
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import SetBool
+
+from hedra_bringup.boards import BoardProcess
+from hedra_bringup.config import (driver_calibration, HARDWARE, load_parameters,
+                                  profile_path, ProfileError)
+
+
+class GraphError(RuntimeError):
+    """The graph could not be started (the message says which step failed and why)."""
+
+
+class HedraGraph:
+    """ik_node + driver_node + gripper_node (+ a board child process) in one process."""
+
+    def __init__(self, profile='paper_sim', hardware='sim', port=None, baud=None,
+                 enable=False, board_args=(), log_dir=None, threads=4, extra_nodes=()):
+        """
+        Describe the graph (nothing runs before :meth:`start`).
+
+        :param profile: bringup profile name (``paper_sim``, ``prototype``) or YAML path
+        :param hardware: ``real`` (open ``port``), ``mock`` (hedra-mock-board) or ``sim``
+            (hedra-bringup-sim-board: MuJoCo robot)
+        :param port: serial device for ``real`` (default: the profile's ``port``)
+        :param baud: override of the profile's baud rate
+        :param enable: enable the motors once the driver is active
+        :param board_args: extra arguments of the board process
+        :param log_dir: where the board writes its log (default: a temporary directory)
+        :param threads: executor threads
+        :param extra_nodes: callables ``f(context) -> Node`` added to the executor
+        :raises ProfileError: on an unusable profile or hardware name
+        """
+        if hardware not in HARDWARE:
+            raise ProfileError(f'hardware must be one of {", ".join(HARDWARE)}, got '
+                               f'{hardware!r}')
+        self.profile_file = profile_path(profile)
+        self.parameters = load_parameters(self.profile_file)
+        self.calibration_file = driver_calibration(self.parameters,
+                                                   os.path.dirname(self.profile_file))
+        self.profile_name = str(self.parameters['ik_node'].get('profile', profile))
+        self.hardware = hardware
+        self.port = port or self.parameters['driver_node'].get('port', '/dev/ttyACM0')
+        self.baud = int(baud or self.parameters['driver_node'].get('baud', 115200))
+        self.enable_motors = enable
+        self.board_args = list(board_args)
+        self.log_dir = log_dir or tempfile.mkdtemp(prefix='hedra_bringup_')
+        self.threads = threads
+        self.extra_factories = list(extra_nodes)
+        self.board = None
+        self.context = None
+        self.executor = None
+        self.nodes = {}
+        self.extra = []
+        self._spin_thread = None
+        self._stopped = False
+
+    # ------------------------------------------------------------------ start
+
+    def _start_board(self):
+        from hedra_driver.mapping import load_calibration
+        motors = load_calibration(self.calibration_file).motor_count
+        if self.hardware == 'mock':
+            args = ['--baud', self.baud, '--motors', max(4, motors)]
+        else:
+            args = ['--profile', self.profile_name, '--calibration', self.calibration_file,
+                    '--baud', self.baud, '--ros']
+        self.board = BoardProcess(self.hardware, args + self.board_args,
+                                  log_path=os.path.join(self.log_dir, 'board.log'),
+                                  start_timeout=120.0)
+        self.port = self.board.start()
+
+    def start(self):
+        """
+        Start the board (mock/sim), the nodes and the executor; configure and activate.
+
+        :raises GraphError: when a step fails (the graph is stopped again)
+        """
+        try:
+            self._start()
+        except Exception:
+            self.stop()
+            raise
+        return self
+
+    def _start(self):
+        if self.hardware in ('mock', 'sim'):
+            self._start_board()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        params_file = ['--ros-args', '--params-file', self.profile_file]
+        driver_overrides = [Parameter('port', value=self.port),
+                            Parameter('baud', value=self.baud),
+                            Parameter('calibration_file', value=self.calibration_file),
+                            Parameter('autostart', value=False)]
+        kwargs = {'context': self.context, 'cli_args': params_file}
+        try:
+            self.nodes['ik_node'] = IKNode(**kwargs)
+            self.nodes['driver_node'] = DriverNode(parameter_overrides=driver_overrides,
+                                                   **kwargs)
+            self.nodes['gripper_node'] = GripperNode(**kwargs)
+        except Exception as exc:  # noqa: B902 - any refusal of a node is a start failure
+            raise GraphError(f'a node refused the profile {self.profile_file}: '
+                             f'{type(exc).__name__}: {exc}') from exc
+        driver = self.nodes['driver_node']
+        if driver.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise GraphError(f'driver_node configure failed on {self.port} (see its log)')
+        if driver.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise GraphError('driver_node activate failed (see its log)')
+        self.extra = [factory(self.context) for factory in self.extra_factories]
+        self.executor = MultiThreadedExecutor(num_threads=self.threads, context=self.context)
+        for node in list(self.nodes.values()) + self.extra:
+            self.executor.add_node(node)
+        self._spin_thread = threading.Thread(target=self._spin, name='hedra-graph',
+                                             daemon=True)
+        self._spin_thread.start()
+        if self.enable_motors:
+            ok, message = self.set_enabled(True)
+            if not ok:
+                raise GraphError(f'driver_node refused to enable: {message}')
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: B902 - shutdown of the context ends the spin
+            if not self._stopped:
+                raise
+
+    def set_enabled(self, on, timeout=10.0):
+        """Call ``/driver_node/enable``; return (success, message)."""
+        node = rclpy.create_node('hedra_bringup_enable', context=self.context)
+        try:
+            client = node.create_client(SetBool, '/driver_node/enable')
+            if not client.wait_for_service(timeout_sec=timeout):
+                return False, '/driver_node/enable did not appear'
+            done = threading.Event()
+            future = client.call_async(SetBool.Request(data=bool(on)))
+            future.add_done_callback(lambda _: done.set())
+            local = rclpy.executors.SingleThreadedExecutor(context=self.context)
+            local.add_node(node)
+            deadline = time.monotonic() + timeout
+            while not done.is_set() and time.monotonic() < deadline:
+                local.spin_once(timeout_sec=0.05)
+            local.shutdown()
+            reply = future.result() if future.done() else None
+            if reply is None:
+                return False, 'no reply from /driver_node/enable'
+            return bool(reply.success), reply.message
+        finally:
+            node.destroy_node()
+
+    # ------------------------------------------------------------------ running
+
+    def healthy(self):
+        """Return (ok, reason): the board process (if any) still runs, the spin thread too."""
+        if self.board is not None and not self.board.alive():
+            return False, f'{self.hardware} board exited with {self.board.proc.returncode}'
+        if self._spin_thread is not None and not self._spin_thread.is_alive():
+            return False, 'executor stopped'
+        return True, ''
+
+    # ------------------------------------------------------------------ stop
+
+    def stop(self):
+        """Disable the motors, close the port, destroy the nodes, stop and reap the board."""
+        if self._stopped:
+            return
+        self._stopped = True
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=2.0)
+        if self._spin_thread is not None:
+            self._spin_thread.join(timeout=5.0)
+        driver = self.nodes.get('driver_node')
+        if driver is not None:
+            try:
+                driver.trigger_shutdown()  # on_shutdown: DISABLE every motor, close the port
+            except Exception:  # noqa: B902 - never leave the port open because of a log
+                driver.safety.deactivate()
+                driver._stop_motors('bringup exit')
+                driver._release()
+        for node in self.extra + list(self.nodes.values()):
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: B902 - best effort on the way out
+                pass
+        if self.context is not None:
+            rclpy.try_shutdown(context=self.context)
+        if self.board is not None:
+            self.board.stop()
