@@ -8,6 +8,8 @@ from conftest import PAPER_SHAPES, shape_goal
 from hedra_sim import cli
 from hedra_sim.mjcf import HedraSim
 from hedra_sim.settle import check_document, robot_from_document
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import pytest
 
 TOL_M = 2e-3
@@ -189,3 +191,20 @@ def test_overridden_profiles_are_rebuilt_from_the_document(overrides):
     _assert_within(check_document(doc, from_reference=overrides['n_bodies'] < 6))
     with pytest.raises(ValueError):
         robot_from_document(doc, profile='paper_sim')  # an explicit mismatching profile
+
+
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(bend=st.floats(0.0, 90.0), direction=st.floats(0.0, 360.0),
+       twist=st.floats(-30.0, 30.0), contraction=st.floats(0.0, 0.3))
+def test_random_goals_hold_with_the_ik_tensions(paper_solver, paper_sim, bend, direction,
+                                                twist, contraction):
+    """Random reachable goals: the physics holds the pose with the IK's very tensions."""
+    doc = shape_goal(paper_solver, (bend, direction, twist, contraction)).to_document()
+    assert doc['status']['code'] == 'OK'
+    report = check_document(doc, sim=paper_sim)
+    _assert_within(report)
+    assert report['lowest_natural_frequency_rad_s'] > 0.0  # a stable equilibrium
+    tensions = paper_sim.cable_tensions()
+    for name, tension in doc['solution']['tensions'].items():
+        assert tensions[name] == pytest.approx(tension, rel=1e-6, abs=1e-6)
