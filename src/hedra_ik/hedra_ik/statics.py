@@ -27,18 +27,33 @@ _OUT = proxsuite.proxqp.QPSolverOutput
 _BIG = 1e12
 
 
-@dataclass
 class QPProblem:
-    """The inverse-statics QP of one configuration (dense)."""
+    """
+    The inverse-statics QP of one configuration.
 
-    h_diag: np.ndarray  # diag of the Hessian, l^2 / K
-    a_eq: np.ndarray  # equality matrix (equilibrium rows, then equal-tension rows)
-    b_eq: np.ndarray
-    lower: np.ndarray  # box bounds on q
-    upper: np.ndarray
-    lengths: np.ndarray  # cable lengths, m
-    nodes: np.ndarray  # world node positions (4N, 3)
-    n_equilibrium: int  # number of equilibrium rows in a_eq
+    ``a_eq`` is the dense equality matrix (equilibrium rows, then equal-tension rows); large
+    models also carry it as ``a_sparse`` (CSC) and build the dense one only on demand.
+    """
+
+    def __init__(self, h_diag, a_eq, b_eq, lower, upper, lengths, nodes, n_equilibrium,
+                 a_sparse=None):
+        """Store the problem data (``a_eq`` may be None when ``a_sparse`` is given)."""
+        self.h_diag = h_diag  # diag of the Hessian, l^2 / K
+        self._a_eq = a_eq
+        self.a_sparse = a_sparse
+        self.b_eq = b_eq
+        self.lower = lower  # box bounds on q
+        self.upper = upper
+        self.lengths = lengths  # cable lengths, m
+        self.nodes = nodes  # world node positions (4N, 3)
+        self.n_equilibrium = n_equilibrium  # number of equilibrium rows
+
+    @property
+    def a_eq(self):
+        """Return the dense equality matrix."""
+        if self._a_eq is None:
+            self._a_eq = self.a_sparse.toarray()
+        return self._a_eq
 
 
 @dataclass
@@ -81,6 +96,7 @@ class StaticsSolver:
         self.model = model
         self.reuse_active_set = reuse_active_set
         self._active = None
+        self._stale = False
         self.eps_abs = eps_abs
         self.max_iter = max_iter
         self.polish = polish
@@ -123,6 +139,10 @@ class StaticsSolver:
         prow = self.n_eq_bodies + np.arange(len(self.pairs))
         self._idx_pairs0 = prow * self.m + self.pairs[:, 0]
         self._idx_pairs1 = prow * self.m + self.pairs[:, 1]
+        flat_all = np.concatenate([self._idx_a, self._idx_b, self._idx_pairs0,
+                                   self._idx_pairs1])
+        self._coo = (flat_all // self.m, flat_all % self.m)
+        self.sparse = self.n_eq > 96  # large models: sparse equality matrix and LU
         loads = model.node_loads.reshape(n, 4, 3)[1:]
         g = model.gravity
         gg = float(g @ g)
@@ -148,13 +168,23 @@ class StaticsSolver:
         origins = config.positions
         rel = np.concatenate((xa - origins[self.ka], xb - origins[self.kb]))
         mom = _cross(rel, np.concatenate((d, d))) * self.moment_scale
-        flat = np.zeros(self.n_eq * m)
-        flat[self._idx_a] = np.concatenate((d, mom[:m]), axis=1)[self._sel].ravel()
-        flat[self._idx_b] = -np.concatenate((d, mom[m:]), axis=1).ravel()
-        if len(self.pairs):
-            flat[self._idx_pairs0] = lengths[self.pairs[:, 0]]
-            flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
-        a_eq = flat.reshape(self.n_eq, m)
+        values_a = np.concatenate((d, mom[:m]), axis=1)[self._sel].ravel()
+        values_b = -np.concatenate((d, mom[m:]), axis=1).ravel()
+        a_eq = a_sparse = None
+        if self.sparse:
+            parts = [values_a, values_b]
+            if len(self.pairs):
+                parts += [lengths[self.pairs[:, 0]], -lengths[self.pairs[:, 1]]]
+            a_sparse = sparse.csc_matrix((np.concatenate(parts), self._coo),
+                                         shape=(self.n_eq, m))
+        else:
+            flat = np.zeros(self.n_eq * m)
+            flat[self._idx_a] = values_a
+            flat[self._idx_b] = values_b
+            if len(self.pairs):
+                flat[self._idx_pairs0] = lengths[self.pairs[:, 0]]
+                flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
+            a_eq = flat.reshape(self.n_eq, m)
         b_eq = self._b_const.copy()
         body_nodes = nodes.reshape(model.n_bodies, 4, 3)[1:] - origins[1:, None, :]
         first_moment = np.einsum('kn,kni->ki', self._node_mass, body_nodes)
@@ -165,7 +195,7 @@ class StaticsSolver:
         if model.max_tension > 0:
             upper = np.minimum(upper, model.max_tension / lengths)
         return QPProblem(lengths ** 2 / k, a_eq, b_eq, self._lower, upper, lengths, nodes,
-                         self.n_eq_bodies)
+                         self.n_eq_bodies, a_sparse)
 
     def node_residual(self, config, q, nodes=None):
         """
@@ -247,13 +277,16 @@ class StaticsSolver:
         fixed = at_low | at_up
         free = ~fixed
         q = np.where(at_low, prob.lower, prob.upper)
-        a_free = prob.a_eq[:, free]
-        rhs = prob.b_eq - prob.a_eq[:, fixed] @ q[fixed]
         hinv = 1.0 / prob.h_diag[free]
+        if prob.a_sparse is not None:
+            a_free = prob.a_sparse[:, np.flatnonzero(free)]
+            rhs = prob.b_eq - prob.a_sparse[:, np.flatnonzero(fixed)] @ q[fixed]
+        else:
+            a_free = prob.a_eq[:, free]
+            rhs = prob.b_eq - prob.a_eq[:, fixed] @ q[fixed]
         try:
-            if self.n_eq > 96:
-                sp_free = sparse.csr_matrix(a_free)
-                mmat = (sp_free.multiply(hinv[None, :]) @ sp_free.T).tocsc()
+            if prob.a_sparse is not None:
+                mmat = (a_free @ sparse.diags(hinv) @ a_free.T).tocsc()
                 diag = mmat.diagonal()
                 if not np.all(diag > 0):
                     raise np.linalg.LinAlgError('singular normal matrix')
@@ -272,9 +305,10 @@ class StaticsSolver:
                 q_free += hinv * (a_free.T @ step)
                 lam += step
         except (np.linalg.LinAlgError, RuntimeError, ValueError):
-            mmat = (a_free * hinv) @ a_free.T
+            dense = a_free.toarray() if prob.a_sparse is not None else a_free
+            mmat = (dense * hinv) @ dense.T
             lam = np.linalg.lstsq(mmat, rhs, rcond=None)[0]
-            q_free = hinv * (a_free.T @ lam)
+            q_free = hinv * (dense.T @ lam)
         q[free] = q_free
         return q, lam
 
@@ -290,8 +324,9 @@ class StaticsSolver:
         below = free & (q < prob.lower - tol)
         above = free & (q > prob.upper + tol)
         hq = prob.h_diag * q
-        grad = hq - prob.a_eq.T @ lam  # = mu_lower - mu_upper on the active bounds
-        scale = 1e-9 * (np.abs(hq) + np.abs(prob.a_eq).T @ np.abs(lam))
+        amat = prob.a_sparse if prob.a_sparse is not None else prob.a_eq
+        grad = hq - amat.T @ lam  # = mu_lower - mu_upper on the active bounds
+        scale = 1e-9 * (np.abs(hq) + abs(amat).T @ np.abs(lam))
         return below, above, at_low & (grad < -scale), at_up & (grad > scale)
 
     def _kkt_holds(self, prob, q, lam, at_low, at_up):
@@ -318,7 +353,8 @@ class StaticsSolver:
                 (at_low if below[i] else at_up)[i] = True
                 continue
             if bad_low.any() or bad_up.any():  # the worst multiplier leaves the active set
-                grad = prob.h_diag * q - prob.a_eq.T @ lam
+                amat = prob.a_sparse if prob.a_sparse is not None else prob.a_eq
+                grad = prob.h_diag * q - amat.T @ lam
                 score = np.where(bad_low, -grad, 0.0) + np.where(bad_up, grad, 0.0)
                 i = int(np.argmax(score))
                 at_low[i] = at_up[i] = False
@@ -355,7 +391,13 @@ class StaticsSolver:
         if self.reuse_active_set and self._active is not None:
             result = self._solve_active_set(config, prob)
             if result is not None:
+                self._stale = True
                 return result
+        if self._stale:
+            # proxsuite's previous result is goals old: start it afresh, a stale warm start
+            # can stall for hundreds of iterations
+            self._warm = False
+            self._stale = False
         was_warm = self._warm
         result = self._solve_proxsuite(config, prob)
         if result.code == 'SOLVER_ERROR' and result.q is not None:

@@ -142,3 +142,19 @@ def test_active_set_reuse_matches_proxsuite_every_goal():
         assert b.statics.extra['method'].startswith('proxsuite')
         assert np.allclose(a.statics.tensions, b.statics.tensions, rtol=1e-6, atol=1e-6)
     assert 'active-set' in methods
+
+
+def test_sparse_path_matches_dense_for_large_models():
+    solver = IKSolver('paper_sim', {'n_bodies': 20})
+    assert solver.statics.sparse
+    config = shape_configuration(solver.model, math.radians(70), 0.4, math.radians(20), 0.1)
+    prob = solver.statics.problem(config)
+    solver.statics.sparse = False
+    dense = solver.statics.problem(config)
+    solver.statics.sparse = True
+    assert prob.a_sparse is not None and dense.a_sparse is None
+    assert np.array_equal(prob.a_eq, dense.a_eq) and np.array_equal(prob.b_eq, dense.b_eq)
+    res = solver.solve_shape(math.radians(70), 0.4, math.radians(20), 0.1)
+    assert_solution_ok(res, res.goal_position)
+    force, moment = check_document_equilibrium(res.to_document())
+    assert force < 1e-6 and moment < 1e-6
