@@ -317,6 +317,43 @@ def test_real_build_runs_and_stalls_without_motors(firmware):
         b.close()
 
 
+def test_real_build_reads_sf_only_with_outputs_on(firmware):
+    """
+    The MC33926 pulls SF low whenever D2 is low; the real build must not take that for a fault.
+
+    The runner models that (``--sf-follows-d2``); the real build reads SF of enabled motors,
+    and of disabled ones through its periodic brake probe (D2 high for one loop period).
+    """
+    b = SimBoard('--sf-follows-d2', elf=REAL_ELF)
+    try:
+        c = Link(b.path)
+        assert isinstance(c.request(p.HelloReq(), timeout=5.0), p.Hello)
+        c.wait_for(lambda s: s.uptime_ms > 400)  # every disabled motor probed a few times
+        assert not any(m.faults for m in c.status().motors)
+        assert c.request(p.Enable(0b0011)) == p.Ack(p.ENABLE)  # targets = positions: no stall
+        c.wait_for(lambda s: s.uptime_ms > 600)
+        assert not any(m.faults for m in c.status().motors)
+        b.command('driver-fault 1')  # enabled motor
+        b.command('driver-fault 2')  # disabled motor: found by the probe
+        st = c.wait_for(lambda s: s.motors[1].faults and s.motors[2].faults, timeout=1.0)
+        assert st.motors[1].faults == st.motors[2].faults == p.FAULT_DRIVER
+        assert not st.motors[1].enabled and st.motors[0].enabled and not st.motors[3].faults
+        assert c.request(p.ClearFaults(0b0110)) == p.Ack(p.CLEAR_FAULTS)
+        assert [m.faults for m in c.status().motors][1:3] == [p.FAULT_DRIVER] * 2
+        b.command('driver-ok 1')
+        b.command('driver-ok 2')
+        assert c.request(p.ClearFaults(0b0110)) == p.Ack(p.CLEAR_FAULTS)
+        assert not any(m.faults for m in c.status().motors)
+        assert c.request(p.Enable(0b0110)) == p.Ack(p.ENABLE)
+        t_enable = c.status().uptime_ms
+        st = c.wait_for(lambda s: s.uptime_ms > t_enable + 100)
+        # just enabled: SF still low from the disabled state must not count during settling
+        assert all(m.enabled and not m.faults for m in st.motors[:3]), st
+        c.close()
+    finally:
+        b.close()
+
+
 def test_runner_follows_wall_clock(link):
     """With --realtime (the default) simulated time never runs ahead of the wall clock."""
     t0, a = time.monotonic(), link.status().uptime_ms

@@ -97,7 +97,7 @@ void motor_clear_faults(uint8_t m)
 {
   Motor &mo = g_motor[m];
   uint8_t keep = 0;
-  if (hal_sf_asserted(m)) keep |= FAULT_DRIVER;
+  if (hal_sf_probe(m)) keep |= FAULT_DRIVER;
   const int32_t pos = hal_encoder_read(m);
   if (pos < mo.min_pos - HEDRA_TRAVEL_MARGIN || pos > mo.max_pos + HEDRA_TRAVEL_MARGIN) {
     keep |= FAULT_TRAVEL_LIMIT;

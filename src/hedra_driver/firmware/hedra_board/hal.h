@@ -14,12 +14,18 @@ int32_t hal_encoder_read(uint8_t m);
 void hal_encoder_write(uint8_t m, int32_t counts);
 // Bridge outputs: on = D2 high; duty in -1..1 (sign = direction).
 void hal_drive(uint8_t m, bool on, float duty);
-// MC33926 status flag (active low) asserted.
+// MC33926 status flag (active low) asserted, as known now (cheap; called every loop step).
+// The MC33926 also pulls SF low while its outputs are disabled (D2 low), so the real board
+// reads SF of an enabled motor once its outputs have settled, and of a disabled motor
+// through a short brake probe (hal_plant_step runs one every 25 ms, round robin).
 bool hal_sf_asserted(uint8_t m);
+// The same, measured now: probes a disabled motor (outputs on in brake for 1.5 ms, blocking).
+// Used by CLEAR_FAULTS; toggling D2 also clears a fault the MC33926 itself has latched.
+bool hal_sf_probe(uint8_t m);
 // Motor current from the FB pin, mA.
 uint16_t hal_current_ma(uint8_t m);
-// Called once per loop period before the control step (outside the D13 timing pulse): advances the simulated plant
-// (no-op on the real board).
+// Called once per loop period before the control step (outside the D13 timing pulse):
+// advances the simulated plant; on the real board, runs the SF probes of disabled motors.
 void hal_plant_step();
 
 #endif  // HEDRA_HAL_H

@@ -11,6 +11,17 @@
 #include "pins.h"
 
 static volatile uint16_t s_adc[HEDRA_MOTOR_COUNT];
+
+// SF bookkeeping: the MC33926 pulls SF low while D2 is low, so SF means a fault only with the
+// outputs on (and settled). Disabled motors are probed: D2 high with IN1 = IN2 = low (brake
+// low, no drive) for one loop period, SF read, D2 low again.
+static const uint8_t kSfSettleMs = 2;
+static const uint8_t kProbeEvery = HEDRA_LOOP_HZ / 40;  // a probe every 25 ms, round robin
+static bool s_on[HEDRA_MOTOR_COUNT];
+static uint32_t s_on_ms[HEDRA_MOTOR_COUNT];
+static bool s_sf_last[HEDRA_MOTOR_COUNT];  // latest trustworthy SF reading (true = fault)
+static int8_t s_probing = -1;               // motor whose probe is running
+static uint8_t s_probe_ticks, s_probe_next;
 static volatile uint8_t s_adc_channel;
 
 static void adc_start(uint8_t channel)
@@ -93,13 +104,31 @@ int32_t hal_encoder_read(uint8_t m) { return encoder_read(m); }
 
 void hal_encoder_write(uint8_t m, int32_t counts) { encoder_write(m, counts); }
 
+static void outputs_off(uint8_t m)
+{
+  digitalWrite(PIN_D2[m], LOW);
+  set_pwm(m, 0);
+  digitalWrite(PIN_DIR[m], LOW);
+}
+
+static void outputs_brake(uint8_t m)
+{
+  set_pwm(m, 0);                  // IN1 low
+  digitalWrite(PIN_DIR[m], LOW);  // IN2 low: both outputs low = brake
+  digitalWrite(PIN_D2[m], HIGH);
+}
+
 void hal_drive(uint8_t m, bool on, float duty)
 {
+  if ((int8_t)m == s_probing) s_probing = -1;  // the motor's own state wins over a probe
   if (!on) {
-    digitalWrite(PIN_D2[m], LOW);
-    set_pwm(m, 0);
-    digitalWrite(PIN_DIR[m], LOW);
+    outputs_off(m);
+    s_on[m] = false;
     return;
+  }
+  if (!s_on[m]) {
+    s_on[m] = true;
+    s_on_ms[m] = millis();
   }
   if (duty > 1.0f) duty = 1.0f;
   if (duty < -1.0f) duty = -1.0f;
@@ -111,7 +140,48 @@ void hal_drive(uint8_t m, bool on, float duty)
   digitalWrite(PIN_D2[m], HIGH);
 }
 
-bool hal_sf_asserted(uint8_t m) { return digitalRead(PIN_SF[m]) == LOW; }
+static inline bool sf_pin_low(uint8_t m) { return digitalRead(PIN_SF[m]) == LOW; }
+
+bool hal_sf_asserted(uint8_t m)
+{
+  if (s_on[m] && (uint32_t)(millis() - s_on_ms[m]) >= kSfSettleMs) s_sf_last[m] = sf_pin_low(m);
+  return s_sf_last[m];
+}
+
+bool hal_sf_probe(uint8_t m)
+{
+  if (s_on[m]) return hal_sf_asserted(m);
+  if ((int8_t)m == s_probing) s_probing = -1;
+  outputs_brake(m);
+  delayMicroseconds(1500);
+  s_sf_last[m] = sf_pin_low(m);
+  outputs_off(m);
+  return s_sf_last[m];
+}
+
+void hal_plant_step()
+{
+  // Finish a running probe after one loop period with the outputs on.
+  if (s_probing >= 0 && ++s_probe_ticks >= 1) {
+    const uint8_t m = (uint8_t)s_probing;
+    s_sf_last[m] = sf_pin_low(m);
+    outputs_off(m);
+    s_probing = -1;
+  }
+  if (++s_probe_next < kProbeEvery) return;
+  s_probe_next = 0;
+  static uint8_t next;
+  for (uint8_t i = 0; i < HEDRA_MOTOR_COUNT; i++) {
+    const uint8_t m = next;
+    next = (uint8_t)((next + 1) % HEDRA_MOTOR_COUNT);
+    if (!s_on[m]) {
+      outputs_brake(m);
+      s_probing = (int8_t)m;
+      s_probe_ticks = 0;
+      return;
+    }
+  }
+}
 
 uint16_t hal_current_ma(uint8_t m)
 {
@@ -119,7 +189,5 @@ uint16_t hal_current_ma(uint8_t m)
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { raw = s_adc[m]; }
   return (uint16_t)(((uint32_t)raw * HEDRA_FB_MA_PER_LSB_X256) >> 8);  // no division
 }
-
-void hal_plant_step() {}
 
 #endif  // !HEDRA_SIM_PLANT

@@ -73,7 +73,10 @@ void hal_drive(uint8_t m, bool on, float duty)
   if (!on) s_plant[m].current = 0.0f;  // tri-stated: the winding current dies within ~1 ms
 }
 
+// The simulated MC33926 asserts SF only for a fault (the runner's SF line), outputs on or off.
 bool hal_sf_asserted(uint8_t m) { return digitalRead(PIN_SF[m]) == LOW; }
+
+bool hal_sf_probe(uint8_t m) { return hal_sf_asserted(m); }
 
 uint16_t hal_current_ma(uint8_t m)
 {

@@ -14,6 +14,9 @@
  *     --sf-fault M@T[:D]   assert motor M's SF line (MC33926 fault, active low) at T ms of
  *                          simulated time after each reset, for D ms (default: for good);
  *                          may be given up to 8 times
+ *     --sf-follows-d2      model the MC33926's SF output fully: it is also low while the
+ *                          motor's D2 input is low (outputs disabled); for the real-pin build,
+ *                          which drives D2 (the sim build does not)
  *     --control PATH       read commands, one a line, from PATH ("-" = stdin; the runner
  *                          then exits when stdin closes, like the mock board):
  *                            sf M 0|1         SF of motor M: 1 asserts the fault, 0 releases
@@ -76,6 +79,8 @@
  * Jam input of motor m (sim plant only): D49..D46 = PL0..PL3. Loop pin: D13 = PB7. */
 static const char kSfPort = 'C';
 static const int kSfBit[MOTORS] = {3, 2, 1, 0};
+static const char kD2Port = 'A'; /* D2 of motor m: D23, D25, D27, D29 = PA1, PA3, PA5, PA7 */
+static const int kD2Bit[MOTORS] = {1, 3, 5, 7};
 static const char kJamPort = 'L';
 static const int kJamBit[MOTORS] = {0, 1, 2, 3};
 
@@ -111,6 +116,8 @@ static int g_xon = 1;
 static int g_client_open;
 
 static int g_sf[MOTORS];       /* 1 = fault asserted (line low) */
+static int g_sf_follows_d2;    /* model the MC33926: SF also low while D2 is low */
+static int g_d2[MOTORS];
 static int g_jam[MOTORS];
 static struct fault_event g_events[8];
 static int g_event_count;
@@ -197,6 +204,19 @@ static void on_loop_pin(struct avr_irq_t *irq, uint32_t value, void *param)
     }
 }
 
+static void drive_inputs(void);
+
+static void on_d2_pin(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    int m = (int)(intptr_t)param;
+    if (g_d2[m] != (value != 0)) {
+        g_d2[m] = value != 0;
+        if (g_sf_follows_d2)
+            drive_inputs();
+    }
+}
+
 /* --- input pins --------------------------------------------------------------------- */
 
 /* Drives one input pin: the level is kept as the port's "external" state (so that firmware
@@ -223,7 +243,10 @@ static void drive_port(char port, const int *bits, const int *asserted, int acti
 
 static void drive_inputs(void)
 {
-    drive_port(kSfPort, kSfBit, g_sf, 1);   /* SF: active low */
+    int sf[MOTORS];
+    for (int m = 0; m < MOTORS; m++)
+        sf[m] = g_sf[m] || (g_sf_follows_d2 && !g_d2[m]);
+    drive_port(kSfPort, kSfBit, sf, 1);     /* SF: active low */
     drive_port(kJamPort, kJamBit, g_jam, 1); /* jam: active low */
 }
 
@@ -249,6 +272,8 @@ static void mcu_reset(const char *why)
     paint_ram();
     g_reset_cycle = g_avr->cycle;
     g_xon = 1;
+    for (int m = 0; m < MOTORS; m++)
+        g_d2[m] = 0; /* inputs after reset: the carrier pulls D2 low */
     g_loops = g_busy_count = g_busy_sum = g_busy_max = g_rise_cycle = 0;
     g_rx_bytes = g_tx_bytes = 0;
     drive_inputs();
@@ -462,7 +487,8 @@ static void usage(void)
 {
     fprintf(stderr,
             "usage: hedra_simavr [--link PATH] [--realtime|--no-realtime] [--boot-ms N]\n"
-            "                    [--no-reset-on-open] [--sf-fault M@T[:D]]... [--control PATH]\n"
+            "                    [--no-reset-on-open] [--sf-fault M@T[:D]]... [--sf-follows-d2]\n"
+            "                    [--control PATH]\n"
             "                    [--quiet] FIRMWARE.elf\n");
 }
 
@@ -502,6 +528,8 @@ int main(int argc, char **argv)
             g_events[g_event_count++] = e;
         } else if (!strcmp(a, "--control") && i + 1 < argc) {
             control = argv[++i];
+        } else if (!strcmp(a, "--sf-follows-d2")) {
+            g_sf_follows_d2 = 1;
         } else if (!strcmp(a, "--quiet")) {
             g_quiet = 1;
         } else if (a[0] == '-' && a[1]) {
@@ -555,6 +583,9 @@ int main(int argc, char **argv)
                             on_xoff, NULL);
     avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 7), on_loop_pin,
                             NULL);
+    for (int m = 0; m < MOTORS; m++)
+        avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ(kD2Port), kD2Bit[m]),
+                                on_d2_pin, (void *)(intptr_t)m);
 
     char path[256];
     g_master = open_pty(path, sizeof path);
