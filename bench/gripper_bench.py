@@ -38,7 +38,7 @@ SUCCESS = """\
 success = all of:
   1 approach: with the jaws fully open, every fingertip clears the object's horizontal
     extent by >= 2 mm, and the palm is above the object (centre height >= radius);
-  2 grasp:    the Grasp goal (position 0, max_effort 15 N) ends SUCCEEDED with
+  2 grasp:    the Grasp goal (position 0, max_effort {max_effort:g} N) ends SUCCEEDED with
     stalled = true within 10 s, and no motor fault latches;
   3 hold:     after 1 s of holding, all three fingertips press on the object, its centre
     is below the fingertips (not squeezed out of the jaws), and the fingertip friction
@@ -113,8 +113,9 @@ class Board:
 class Trial:
     """One grasp-and-release trial."""
 
-    def __init__(self, profile, model, name, diameter, offset, height):
+    def __init__(self, profile, model, name, diameter, offset, height, max_effort=15.0):
         """Place the object (diameter m, lateral offset m, centre height above the palm m)."""
+        self.max_effort = max_effort
         self.model = model
         self.obj = make_object(name, diameter=diameter, offset=offset)
         self.height = height
@@ -174,14 +175,14 @@ class Trial:
                 return False, 'approach: a fingertip lands on the object'
         if self.height < obj.radius:
             return False, 'approach: the palm hits the object'
-        result = self.run_goal(0.0, 15.0, 10.0)
+        result = self.run_goal(0.0, self.max_effort, 10.0)
         if result is None or result.outcome != bh.SUCCEEDED or not result.stalled:
             why = result.message if result else 'timeout'
             return False, f'grasp: no stall on the object ({why})'
         if self.reading[2]:
             return False, f'grasp: motor fault 0x{self.reading[2]:02x}'
         self.grip_log.clear()
-        self.hold(1.0, 15.0)
+        self.hold(1.0, self.max_effort)
         if self.reading[2]:
             return False, f'hold: motor fault 0x{self.reading[2]:02x}'
         if min(self.plant.contact_forces) <= 0.0:
@@ -192,7 +193,7 @@ class Trial:
         grip = sum(recent) / len(recent)
         if obj.friction * grip < 1.5 * obj.mass * GRAVITY:
             return False, 'hold: friction cannot carry 1.5 x the weight'
-        result = self.run_goal(1.0, 15.0, 10.0)
+        result = self.run_goal(1.0, self.max_effort, 10.0)
         if result is None or not result.reached_goal:
             return False, 'release: the jaws did not reopen'
         if max(self.plant.contact_forces) > 0.0 or self.plant.aperture < 0.043:
@@ -200,7 +201,7 @@ class Trial:
         return True, ''
 
 
-def run_object(profile, model, name, trials, sigma_xy, sigma_z, rng):
+def run_object(profile, model, name, trials, sigma_xy, sigma_z, rng, max_effort=15.0):
     """Run the trials of one object; return (successes, reasons, board kind)."""
     successes, reasons, kind = 0, {}, ''
     for _ in range(trials):
@@ -208,7 +209,7 @@ def run_object(profile, model, name, trials, sigma_xy, sigma_z, rng):
         offset = (rng.gauss(0.0, sigma_xy), rng.gauss(0.0, sigma_xy))
         radius = 0.5 * diameter
         # The arm aims the centre midway between the palm (height R) and the fingertips.
-        trial = Trial(profile, model, name, diameter, offset, 0.0)
+        trial = Trial(profile, model, name, diameter, offset, 0.0, max_effort)
         aim = 0.5 * (radius + trial.fingertip_height(radius))
         trial.height = aim + rng.gauss(0.0, sigma_z)
         ok, why = trial.run()
@@ -228,8 +229,10 @@ def main(argv=None):
                     help='m, std of the lateral placement error per axis')
     ap.add_argument('--sigma-z', type=float, default=0.005,
                     help='m, std of the vertical placement error')
+    ap.add_argument('--max-effort', type=float, default=15.0,
+                    help='N, the Grasp goals\' max_effort (cable tension limit)')
     ap.add_argument('--sweep', action='store_true',
-                    help='also run placement errors of 0, 2.5, 10 and 15 mm')
+                    help='also run placement errors of 0, 2.5, 5, 10 and 15 mm')
     args = ap.parse_args(argv)
     profile = load_profile()
     model = GripperModel(profile)
@@ -237,14 +240,14 @@ def main(argv=None):
     print(f'gripper_bench: {args.trials} trials per object, seed {args.seed}, placement '
           f'sigma {args.sigma_xy * 1e3:.1f} mm lateral (per axis), '
           f'{args.sigma_z * 1e3:.1f} mm vertical\n')
-    print(SUCCESS + '\n')
+    print(SUCCESS.format(max_effort=args.max_effort) + '\n')
     print('| object | diameter | model successes | paper (hardware) | failures |')
     print('|---|---|---|---|---|')
     kind = ''
     for name in ('ball', 'toy'):
         rng = random.Random(f'{args.seed}-{name}')
         ok, reasons, kind = run_object(profile, model, name, args.trials, args.sigma_xy,
-                                       args.sigma_z, rng)
+                                       args.sigma_z, rng, args.max_effort)
         lo, hi = SIZES[name]
         paper = PAPER[name]
         why = '; '.join(f'{n} x {r}' for r, n in sorted(reasons.items())) or '-'
@@ -258,7 +261,8 @@ def main(argv=None):
             row = []
             for name in ('ball', 'toy'):
                 rng = random.Random(f'{args.seed}-{name}')
-                ok, _, _ = run_object(profile, model, name, args.trials, sigma, sigma, rng)
+                ok, _, _ = run_object(profile, model, name, args.trials, sigma, sigma, rng,
+                                      args.max_effort)
                 row.append(f'{ok}/{args.trials}')
             print(f'| {sigma * 1e3:.1f} mm | {row[0]} | {row[1]} |')
     print(f'\nboard: {kind}; {time.monotonic() - started:.1f} s wall')

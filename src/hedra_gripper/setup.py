@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'gripper_node = hedra_gripper.gripper_node:main',
+            'gripper_mock_board = hedra_gripper.mock_board_main:main',
         ],
     },
 )
