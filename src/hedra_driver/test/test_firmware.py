@@ -7,6 +7,7 @@ driver's protocol codec.  They build the firmware first (``make``, which rebuild
 is stale) and skip only when the AVR toolchain or libsimavr is not installed.
 """
 
+import fcntl
 import json
 import os
 import re
@@ -59,8 +60,11 @@ def build_firmware():
             _BUILD['skip'] = why
             _BUILD['out'] = ''
         else:
-            run = subprocess.run(['make', '-C', FIRMWARE], capture_output=True, text=True,
-                                 timeout=600)
+            # one build at a time: several test sessions may share this checkout
+            with open(os.path.join(FIRMWARE, '.build.lock'), 'w') as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                run = subprocess.run(['make', '-C', FIRMWARE], capture_output=True, text=True,
+                                     timeout=600)
             _BUILD['out'] = run.stdout + run.stderr
             _BUILD['rc'] = run.returncode
     if 'skip' in _BUILD:
