@@ -8,8 +8,10 @@ hedra_sim benchmark: real-time factor, settle time per check, and the settle err
    - physics only (mj_step at the board's time step);
    - capacity: the driver's BoardLogic with the simulated motors and the physics in its
      loop, run as fast as it goes on a simulated clock (sim seconds / wall seconds);
-   - achieved: the real ``hedra-sim-board`` pieces (MockBoard on a pty, paced at 1 Mbaud,
-     wall clock) with a host polling STATUS at 50 Hz over pyserial.
+   - achieved: ``hedra-sim-board`` in its own process (MockBoard on a pty, paced at
+     1 Mbaud, wall clock) with a host polling STATUS at 50 Hz over pyserial; its ``stats``.
+   Per wall second depends on what else runs on the (shared) cores; per CPU second is the
+   process's own cost.
 2. ``hedra-sim check`` on the IK's solutions of the paper_sim goal set, from the predicted
    poses and from the reference: settle time (simulated, wall) and error table.
 3. prototype with passive cables at their as-built rest lengths (what the real robot does).
@@ -35,7 +37,7 @@ from hedra_driver.board import BoardLogic  # noqa: E402
 from hedra_ik.solver import IKSolver  # noqa: E402
 from hedra_sim.mjcf import HedraSim  # noqa: E402
 from hedra_sim.settle import check_document, robot_from_document  # noqa: E402
-from hedra_sim.sim_board import make_board, SimRobot  # noqa: E402
+from hedra_sim.sim_board import SimRobot  # noqa: E402
 
 PAPER_SHAPES = (
     [(0.0, 0.0, 0.0, 0.0)]
@@ -74,17 +76,23 @@ def shape(solver, s):
                               s[3])
 
 
+def _timed(fn):
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
 def rtf_physics(profile, seconds):
-    """Return physics-only sim seconds per wall second at the board's step."""
+    """Return (sim s per wall s, sim s per CPU s, dt) of mj_step alone at the board's step."""
     world = SimRobot(profile)
     steps = int(seconds / world.sim.timestep)
-    start = time.perf_counter()
-    world.sim.step(steps)
-    return steps * world.sim.timestep / (time.perf_counter() - start), world.sim.timestep
+    wall, cpu = _timed(lambda: world.sim.step(steps))
+    simulated = steps * world.sim.timestep
+    return simulated / wall, simulated / cpu, world.sim.timestep
 
 
 def rtf_capacity(profile, seconds, loop_hz=500):
-    """Return BoardLogic + plants + physics sim seconds per wall second (no I/O)."""
+    """Return (per wall s, per CPU s): BoardLogic + plants + physics, no I/O, sim clock."""
     world = SimRobot(profile)
     logic = BoardLogic(world.plants, loop_hz=loop_hz, tick_hook=world.tick, now=0.0)
     parser = p.FrameParser()
@@ -92,26 +100,44 @@ def rtf_capacity(profile, seconds, loop_hz=500):
                 p.Enable(p.mask_of(range(len(world.plants))))):
         for frame in parser.feed(p.encode(msg, 1)):
             logic.handle(frame, 0.0)
-    start = time.perf_counter()
-    now = 0.0
-    while now < seconds:
-        now += 0.1
-        for frame in parser.feed(p.encode(p.GetStatus(), 2)):
-            logic.handle(frame, now)
-    return now / (time.perf_counter() - start)
+
+    def run():
+        now = 0.0
+        while now < seconds:
+            now += 0.1
+            for frame in parser.feed(p.encode(p.GetStatus(), 2)):
+                logic.handle(frame, now)
+
+    wall, cpu = _timed(run)
+    return seconds / wall, seconds / cpu
 
 
-def rtf_achieved(profile, seconds, loop_hz=500, baud=1000000, poll_hz=50.0):
-    """Return (achieved RTF, STATUS replies per second) of the pty board under a host."""
+def rtf_achieved(profile, seconds, baud=1000000, poll_hz=50.0):
+    """
+    Run ``hedra-sim-board`` as its own process, poll STATUS at ``poll_hz`` over pyserial.
+
+    :return: (the board's STATS line, STATUS replies per second)
+    """
+    import select
+    import subprocess
     import serial
-    world = SimRobot(profile)
-    board = make_board(world, baud=baud, loop_hz=loop_hz)
-    board.start()
-    replies = 0
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(sys.path)
+    proc = subprocess.Popen([sys.executable, '-m', 'hedra_sim.sim_board', '--profile',
+                             profile, '--baud', str(baud)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, env=env)
+
+    def line(timeout=60.0):
+        ready, _, _ = select.select([proc.stdout], [], [], timeout)
+        if not ready:
+            raise RuntimeError('hedra-sim-board printed nothing')
+        return proc.stdout.readline().decode().strip()
+
     try:
-        port = serial.Serial(board.path, baud, timeout=0.05)
+        path = line().split(' ', 1)[1]
+        port = serial.Serial(path, baud, timeout=0.02)
         parser = p.FrameParser(2048)
-        seq = 0
+        replies, seq = 0, 0
         start = time.monotonic()
         next_poll = start
         while time.monotonic() - start < seconds:
@@ -119,14 +145,17 @@ def rtf_achieved(profile, seconds, loop_hz=500, baud=1000000, poll_hz=50.0):
                 seq = (seq + 1) % 256
                 port.write(p.encode(p.GetStatus(), seq))
                 next_poll += 1.0 / poll_hz
-            for frame in parser.feed(port.read(port.in_waiting or 1)):
-                if frame.type == p.STATUS:
-                    replies += 1
+            for frame in parser.feed(port.read(max(1, port.in_waiting))):
+                replies += frame.type == p.STATUS
         rate = replies / (time.monotonic() - start)
+        proc.stdin.write(b'stats\n')
+        proc.stdin.flush()
+        stats = line(10.0)
         port.close()
     finally:
-        board.stop()
-    return world.real_time_factor(), rate, board.clock.dropped
+        proc.stdin.close()
+        proc.wait(timeout=10)
+    return stats, rate
 
 
 def check_table(profile, shapes, as_built=False):
@@ -220,32 +249,43 @@ def closed_loop(timeout):
         ctx.try_shutdown()
 
 
+def rtf_table(args):
+    """Print the real-time factor table."""
+    print('\nReal-time factor (N = 6), simulated seconds per wall second:\n')
+    print('| profile | motors | time step | physics only: per wall s / per CPU s | '
+          'capacity (BoardLogic + motors + physics, 500 Hz loop): per wall s / per CPU s '
+          '| achieved by `hedra-sim-board` (own process, 1 Mbaud, STATUS polled at 50 Hz) |')
+    print('|---|---|---|---|---|---|')
+    for profile in ('paper_sim', 'prototype'):
+        phys_w, phys_c, dt = rtf_physics(profile, args.seconds)
+        cap_w, cap_c = rtf_capacity(profile, args.seconds)
+        stats, rate = rtf_achieved(profile, args.pty_seconds)
+        motors = len(SimRobot(profile).plants)
+        print(f'| {profile} | {motors} | {dt * 1e6:.1f} µs | {phys_w:.2f} / {phys_c:.2f} | '
+              f'{cap_w:.2f} / {cap_c:.2f} | `{stats}`, {rate:.1f} STATUS/s |', flush=True)
+
+
 def main():
     """Run the benchmark and print markdown."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     ap.add_argument('--seconds', type=float, default=5.0, help='simulated s per RTF run')
     ap.add_argument('--pty-seconds', type=float, default=5.0, help='wall s of the pty run')
     ap.add_argument('--closed-loop', action='store_true', help='also run the closed loop')
+    ap.add_argument('--only-rtf', action='store_true', help='run only the real-time factors')
     ap.add_argument('--only-closed-loop', action='store_true', help='run only the closed loop')
     ap.add_argument('--closed-loop-timeout', type=float, default=30.0,
                     help='longest wait for one closed-loop goal, s')
     args = ap.parse_args()
+    if args.only_rtf:
+        print(f'Machine: {machine()}')
+        rtf_table(args)
+        return 0
     if args.only_closed_loop:
         print(f'Machine: {machine()}')
         closed_loop(args.closed_loop_timeout)
         return 0
     print(f'Machine: {machine()}')
-    print('\nReal-time factor (N = 6), simulated seconds per wall second:\n')
-    print('| profile | motors | time step | physics only | capacity (BoardLogic + motors '
-          '+ physics, 500 Hz loop) | achieved on the pty (1 Mbaud, STATUS at 50 Hz) |')
-    print('|---|---|---|---|---|---|')
-    for profile in ('paper_sim', 'prototype'):
-        phys, dt = rtf_physics(profile, args.seconds)
-        cap = rtf_capacity(profile, args.seconds)
-        ach, rate, dropped = rtf_achieved(profile, args.pty_seconds)
-        motors = len(SimRobot(profile).plants)
-        print(f'| {profile} | {motors} | {dt * 1e6:.1f} µs | {phys:.2f} | {cap:.2f} | '
-              f'{ach:.3f} ({rate:.1f} STATUS/s, {dropped:.3f} s given up) |')
+    rtf_table(args)
     rows = check_table('paper_sim', PAPER_SHAPES)
     print_table(rows, 'paper_sim: `hedra-sim check` on the IK solutions (document rest lengths '
                 'for every cable), tolerance 2 mm / 1°:')
