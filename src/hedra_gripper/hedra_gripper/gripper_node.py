@@ -26,7 +26,7 @@ from hedra_gripper.behaviour import BehaviourConfig, GraspBehaviour, Measurement
 from hedra_gripper.kinematics import GripperModel, load_profile
 from hedra_msgs.action import Grasp
 from hedra_msgs.msg import ActuatorCommand, BoardStatus, GripperState
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -92,6 +92,10 @@ BOOL_PARAMETERS = {
                        '(false: ABORTED)'),
     'require_board_status': (True, 'treat the driver as gone without /hedra/board_status'),
 }
+BEHAVIOUR_PARAMETERS = (
+    'goal_tolerance', 'stall_velocity_threshold', 'stall_timeout', 'stall_effort_threshold',
+    'stall_effort_fraction', 'allow_stalling', 'closing_lead', 'hold_squeeze',
+    'hold_backoff_speed', 'hold_release_fraction', 'effort_time_constant', 'goal_timeout')
 STRING_PARAMETERS = {
     'profile_path': ('', 'gripper profile YAML (empty: share/hedra_gripper/config/'
                      'gripper.yaml)'),
@@ -116,16 +120,7 @@ class GripperNode(Node):
         self._kind = (ActuatorCommand.KIND_REST_LENGTH if kind == 'rest_length'
                       else ActuatorCommand.KIND_COUNTS)
         self.model = GripperModel(load_profile(p('profile_path') or None))
-        config = BehaviourConfig(
-            goal_tolerance=p('goal_tolerance'),
-            stall_velocity_threshold=p('stall_velocity_threshold'),
-            stall_timeout=p('stall_timeout'), stall_effort_threshold=p('stall_effort_threshold'),
-            stall_effort_fraction=p('stall_effort_fraction'),
-            allow_stalling=p('allow_stalling'), closing_lead=p('closing_lead'),
-            hold_squeeze=p('hold_squeeze'), hold_backoff_speed=p('hold_backoff_speed'),
-            hold_release_fraction=p('hold_release_fraction'),
-            effort_time_constant=p('effort_time_constant'), goal_timeout=p('goal_timeout'),
-            open_aperture=self.model.open_aperture, closed_aperture=self.model.closed_aperture)
+        config = self._behaviour_config({})
         self.behaviour = GraspBehaviour(config, self._free_tension)
         self._name = p('actuator_name')
         self._lock = threading.Lock()
@@ -152,6 +147,7 @@ class GripperNode(Node):
         timers = MutuallyExclusiveCallbackGroup()
         self.create_timer(1.0 / p('control_rate'), self._control_step, callback_group=timers)
         self.create_timer(1.0 / p('state_rate'), self._publish_state, callback_group=timers)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._action = ActionServer(
             self, Grasp, '/hedra/gripper/grasp',
             execute_callback=self._execute, goal_callback=self._on_goal,
@@ -174,6 +170,31 @@ class GripperNode(Node):
 
     def _param(self, name):
         return self.get_parameter(name).value
+
+    def _behaviour_config(self, changes):
+        """Return a validated BehaviourConfig from the parameters with ``changes`` applied."""
+        values = {name: changes.get(name, self._param(name)) for name in BEHAVIOUR_PARAMETERS}
+        config = BehaviourConfig(open_aperture=self.model.open_aperture,
+                                 closed_aperture=self.model.closed_aperture, **values)
+        config.validate()
+        return config
+
+    def _on_set_parameters(self, params):
+        """Apply behaviour parameters at run time; refuse the ones read only at start."""
+        changes = {p.name: p.value for p in params}
+        fixed = sorted(set(changes) & set(STRING_PARAMETERS))
+        if fixed:
+            return SetParametersResult(
+                successful=False, reason=f'{", ".join(fixed)}: read at start only')
+        try:
+            config = self._behaviour_config(changes)
+        except (TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if 'position_per_pull' in changes and changes['position_per_pull'] == 0.0:
+            return SetParametersResult(successful=False, reason='position_per_pull must not be 0')
+        with self._lock:
+            self.behaviour.config = config
+        return SetParametersResult(successful=True)
 
     # -- model helpers -----------------------------------------------------------------
     def _free_tension(self, aperture):

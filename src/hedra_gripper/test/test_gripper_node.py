@@ -217,3 +217,14 @@ def test_invalid_goal_rejected(rig):
     future = r.client.send_goal_async(Grasp.Goal(position=float('nan'), max_effort=1.0))
     assert wait_for(future.done)
     assert not future.result().accepted
+
+
+def test_parameters_at_run_time(rig):
+    r = rig()
+    ok, = r.node.set_parameters([Parameter('goal_tolerance', value=0.004)])
+    assert ok.successful and r.node.behaviour.config.goal_tolerance == 0.004
+    fixed, = r.node.set_parameters([Parameter('actuator_name', value='a0')])
+    assert not fixed.successful and 'start' in fixed.reason
+    out_of_range, = r.node.set_parameters([Parameter('stall_timeout', value=-1.0)])
+    assert not out_of_range.successful
+    assert r.node.behaviour.config.stall_timeout == 0.25
