@@ -215,3 +215,25 @@ def test_executable_serves_the_protocol_on_a_pty():
             proc.kill()
             proc.wait()
     assert proc.returncode == 0
+
+
+def test_lagging_clock_gives_up_time_instead_of_running_ahead(monkeypatch):
+    from hedra_sim import sim_board
+    wall = [100.0]
+    monkeypatch.setattr(sim_board.time, 'monotonic', lambda: wall[0])
+    clock = sim_board.LaggingClock(max_lag=0.02)
+
+    class Logic:
+        time = 100.0
+
+    clock.logic = Logic()
+    readings = []
+    for _ in range(10):  # the loop is stuck: wall time runs, the board's time does not
+        wall[0] += 0.1
+        readings.append(clock())
+    assert readings == sorted(readings)  # monotonic
+    assert readings[-1] <= Logic.time + 0.02 + 1e-12
+    assert clock.dropped == pytest.approx(1.0 - 0.02)
+    Logic.time = readings[-1]  # the loop caught up: time follows the wall clock again
+    wall[0] += 0.01
+    assert clock() == pytest.approx(readings[-1] + 0.01)
