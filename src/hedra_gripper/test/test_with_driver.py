@@ -169,3 +169,33 @@ def test_abort_on_board_fault(rig):
     assert result.result().status == GoalStatus.STATUS_ABORTED
     message = result.result().result.message
     assert 'FAULT' in message or 'fault' in message, message
+
+
+def test_cancel_stops_where_it_is(rig):
+    r = rig()
+    future = r.client.send_goal_async(Grasp.Goal(position=0.0, max_effort=0.0))
+    assert wait_for(future.done) and future.result().accepted
+    assert wait_for(lambda: r.plant.aperture < 0.032)
+    cancel = future.result().cancel_goal_async()
+    assert wait_for(cancel.done)
+    result = future.result().get_result_async()
+    assert wait_for(result.done)
+    assert result.result().status == GoalStatus.STATUS_CANCELED
+    time.sleep(0.5)
+    stopped = r.plant.aperture
+    time.sleep(0.5)
+    assert abs(r.plant.aperture - stopped) < 0.001
+    assert 0.005 < stopped < 0.035
+
+
+def test_max_effort_respected(rig):
+    r = rig(make_object('toy'))
+    status, res = r.grasp(0.0, 6.0)
+    assert status == GoalStatus.STATUS_SUCCEEDED and res.stalled, res.message
+    time.sleep(0.5)
+    samples = []
+    for _ in range(50):
+        samples.append(r.plant.tension)
+        time.sleep(0.01)
+    assert sum(samples) / len(samples) <= 1.15 * 6.0
+    assert r.board.status().motors[3].faults == 0
