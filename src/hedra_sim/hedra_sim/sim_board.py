@@ -100,11 +100,16 @@ def sim_calibration(robot, reference_rest_lengths, drive, gripper=False):
             'tension_per_amp': tpa, 'free_current': 0.05,
             'max_current': drive['max_current']}
     if gripper:
+        # As in the driver's config/calibration.yaml: a 5 mm spool, counts 0 = fully open,
+        # 20 mm of pull closes the jaws; tension per amp from the gripper plant itself.
+        plant = _gripper_plant()
         actuators['gripper'] = {
             'motor': len(actuators), 'pulley_radius': 0.005, 'gear_ratio': GEAR_RATIO,
             'counts_per_motor_rev': COUNTS_PER_REV, 'counting_mode': 'x1', 'direction': 1,
-            'zero_offset': 0, 'rest_length_at_zero': 0.1, 'min_counts': 0,
-            'max_counts': 2000, 'max_cable_speed': 0.02, 'max_current': 1.5}
+            'zero_offset': 0, 'rest_length_at_zero': 0.10, 'min_rest_length': 0.08,
+            'max_rest_length': 0.10, 'max_cable_speed': 0.02,
+            'tension_per_amp': float(plant.tension_per_amp()) if plant else 35.0,
+            'free_current': 0.08, 'max_current': 1.0}
         if hasattr(Calibration, 'cable_actuators'):  # the driver's mapping knows 'command'
             actuators['gripper']['command'] = 'actuator'  # moved by ActuatorCommand only
     return {'schema': 'hedra.calibration/1', 'actuators': actuators}
