@@ -521,6 +521,24 @@ def test_stall_fault_and_current_limit(link, board):
     assert link.request(p.Enable(1 << 2)) == p.Ack(p.ENABLE)
 
 
+def test_overcurrent_when_back_driven(link, board):
+    """
+    A load back-driving the shaft: no duty keeps the current under the limit, OVERCURRENT.
+
+    (Driven by the loop alone, the limiter keeps the current under max_current.)
+    """
+    assert link.request(p.SetLimits(0, -50000, 50000, 3000, 1000)) == p.Ack(p.SET_LIMITS)
+    assert link.request(p.Enable(1)) == p.Ack(p.ENABLE)
+    board.command('overload 0 1')
+    st = link.wait_for(lambda s: s.motors[0].faults, timeout=1.5)
+    assert st.motors[0].faults == p.FAULT_OVERCURRENT and not st.motors[0].enabled, st
+    assert st.motors[0].position < -50  # pushed back against the loop
+    board.command('overload 0 0')
+    link.wait_for(lambda s: s.motors[0].velocity == 0, timeout=2.0)
+    assert link.request(p.ClearFaults(1)) == p.Ack(p.CLEAR_FAULTS)
+    assert not link.status().motors[0].faults  # disabled: no current, the cause is gone
+
+
 def test_sf_fault_from_command_line(firmware):
     """--sf-fault M@T[:D]: the runner pulls motor M's SF line low at T ms for D ms."""
     b = SimBoard('--sf-fault', '1@600:300')

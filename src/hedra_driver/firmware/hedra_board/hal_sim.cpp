@@ -8,8 +8,11 @@
 //   * (I - friction), w in counts/s. With the outputs tri-stated (disabled) no current
 //   flows and friction alone stops the shaft (about 0.15 s from full speed). The encoder count follows the shaft angle and is fed
 //   through the same x4 quadrature decoder as the real encoder ISR, one edge at a time.
-// The SF pins are read for real (the runner drives them); so are the "jam" pins (pins.h):
-// low blocks the shaft, so the loop stalls and draws stall current.
+// The SF pins are read for real (the runner drives them); so are the plant's test inputs
+// (pins.h): "jam" blocks the shaft (the loop stalls and draws stall current), "overload"
+// applies an external torque worth 2.5 A of motor current that back-drives the shaft (a
+// cable pulled hard): the back-driven motor then carries more current than any duty the
+// loop can choose limits, which is what OVERCURRENT is for.
 #ifdef HEDRA_SIM_PLANT
 
 #include <Arduino.h>
@@ -26,6 +29,7 @@ static const float kStallMa = 1600.0f;
 static const float kTau = 0.015f;          // s
 static const float kFrictionMa = 20.0f;     // Coulomb
 static const float kViscousMa = 130.0f;     // at kFreeSpeed
+static const float kOverloadMa = 2500.0f;   // external torque of the overload input
 // The plant is integrated every second loop period (250 Hz): its float arithmetic would
 // otherwise take a third of the MCU that the real board spends on the control loop.
 static const uint8_t kPlantDivider = 2;
@@ -49,6 +53,7 @@ void hal_init()
     s_plant[m] = Plant{false, 0.0f, 0.0f, 0.0f, 0.0f};
     pinMode(PIN_SF[m], INPUT_PULLUP);
     pinMode(PIN_SIM_JAM[m], INPUT_PULLUP);
+    pinMode(PIN_SIM_OVERLOAD[m], INPUT_PULLUP);
     g_enc_state[m] = kGray[0];
   }
 }
@@ -100,6 +105,7 @@ static void step_motor(uint8_t m)
     p.current = 0.0f;
     drive = -(kLossPerSpeed - kStallPerSpeed) * p.speed;
   }
+  if (digitalRead(PIN_SIM_OVERLOAD[m]) == LOW) drive -= kOverloadMa;
   if (p.speed > 0.0f) {
     drive -= kFrictionMa;
   } else if (p.speed < 0.0f) {

@@ -23,6 +23,7 @@
  *                            driver-fault M / driver-ok M   the same (mock board words)
  *                            jam M 0|1        block motor M's simulated shaft (1) or free it
  *                            stall M / unstall M            the same (mock board words)
+ *                            overload M 0|1   external torque back-driving motor M's shaft
  *                            reset | reboot   reset the MCU now (the port stays open)
  *                            stats            print a STATS line on stdout (below)
  *                            quit             exit
@@ -83,6 +84,7 @@ static const char kD2Port = 'A'; /* D2 of motor m: D23, D25, D27, D29 = PA1, PA3
 static const int kD2Bit[MOTORS] = {1, 3, 5, 7};
 static const char kJamPort = 'L';
 static const int kJamBit[MOTORS] = {0, 1, 2, 3};
+static const int kOverloadBit[MOTORS] = {4, 5, 6, 7}; /* D45..D42 = PL4..PL7, sim plant only */
 
 struct ring {
     uint8_t buf[RING];
@@ -119,6 +121,7 @@ static int g_sf[MOTORS];       /* 1 = fault asserted (line low) */
 static int g_sf_follows_d2;    /* model the MC33926: SF also low while D2 is low */
 static int g_d2[MOTORS];
 static int g_jam[MOTORS];
+static int g_overload[MOTORS];
 static struct fault_event g_events[8];
 static int g_event_count;
 
@@ -221,24 +224,29 @@ static void on_d2_pin(struct avr_irq_t *irq, uint32_t value, void *param)
 
 /* Drives one input pin: the level is kept as the port's "external" state (so that firmware
  * writes to PORTx do not override it) and raised on the pin's IRQ. */
-static void drive_port(char port, const int *bits, const int *asserted, int active_low)
+static void drive_port_n(char port, const int *bits, const int *asserted, int n, int active_low)
 {
     avr_ioport_external_t ext = {.name = port, .mask = 0, .value = 0};
-    for (int m = 0; m < MOTORS; m++) {
-        int level = asserted[m] ? !active_low : active_low;
-        ext.mask |= 1u << bits[m];
+    for (int i = 0; i < n; i++) {
+        int level = asserted[i] ? !active_low : active_low;
+        ext.mask |= 1u << bits[i];
         if (level)
-            ext.value |= 1u << bits[m];
+            ext.value |= 1u << bits[i];
     }
     avr_ioctl(g_avr, AVR_IOCTL_IOPORT_SET_EXTERNAL(port), &ext);
-    for (int m = 0; m < MOTORS; m++) {
-        avr_irq_t *irq = avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ(port), bits[m]);
-        int level = asserted[m] ? !active_low : active_low;
+    for (int i = 0; i < n; i++) {
+        avr_irq_t *irq = avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ(port), bits[i]);
+        int level = asserted[i] ? !active_low : active_low;
         /* The IRQ is filtered (only changes propagate) and a reset clears the PIN register
          * behind its back: raise the opposite level first so the PIN bit is rewritten. */
         avr_raise_irq(irq, !level);
         avr_raise_irq(irq, level);
     }
+}
+
+static void drive_port(char port, const int *bits, const int *asserted, int active_low)
+{
+    drive_port_n(port, bits, asserted, MOTORS, active_low);
 }
 
 static void drive_inputs(void)
@@ -247,7 +255,15 @@ static void drive_inputs(void)
     for (int m = 0; m < MOTORS; m++)
         sf[m] = g_sf[m] || (g_sf_follows_d2 && !g_d2[m]);
     drive_port(kSfPort, kSfBit, sf, 1);     /* SF: active low */
-    drive_port(kJamPort, kJamBit, g_jam, 1); /* jam: active low */
+    /* port L carries both plant inputs (active low): jam on PL0..3, overload on PL4..7 */
+    int bits[2 * MOTORS], on[2 * MOTORS];
+    for (int m = 0; m < MOTORS; m++) {
+        bits[m] = kJamBit[m];
+        on[m] = g_jam[m];
+        bits[MOTORS + m] = kOverloadBit[m];
+        on[MOTORS + m] = g_overload[m];
+    }
+    drive_port_n(kJamPort, bits, on, 2 * MOTORS, 1);
 }
 
 /* Fills the SRAM with a pattern: what the firmware never writes (above .bss, below the
@@ -333,6 +349,8 @@ static void command(char *line)
         g_jam[m] = 1;
     } else if (!strcmp(word, "unstall") && motor_ok) {
         g_jam[m] = 0;
+    } else if (!strcmp(word, "overload") && args == 2 && motor_ok) {
+        g_overload[m] = v != 0;
     } else if (!strcmp(word, "reset") || !strcmp(word, "reboot")) {
         mcu_reset("command");
         answer(1, line);
