@@ -193,7 +193,7 @@ def _plot(rows, twists, path, title):
         ax.set_title(f'twist {twist:g} deg', fontsize=10)
         ax.set_rlabel_position(100)
     axes[0][0].legend(loc='lower left', fontsize=8, bbox_to_anchor=(-0.15, -0.15))
-    fig.suptitle(title + ' (radius: total bend, deg; angle: bend direction)')
+    fig.suptitle(title + '\nradius: total bend (deg), angle: bend direction', fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -97,6 +97,8 @@ class StaticsSolver:
         self.reuse_active_set = reuse_active_set
         self._active = None
         self._stale = False
+        self.warm_max_iter = 60
+        self._qp_max_iter = max_iter
         self.eps_abs = eps_abs
         self.max_iter = max_iter
         self.polish = polish
@@ -246,6 +248,7 @@ class StaticsSolver:
             self._qp.settings.verbose = False
             self._warm = False
         qp = self._qp
+        qp.settings.max_iter = self._qp_max_iter if self._warm else self.max_iter
         if not self._warm:
             # The initial-guess mode is only changed right after solve(): proxsuite 0.8.0
             # crashes when it changes between init() and the first solve().
@@ -333,31 +336,56 @@ class StaticsSolver:
         """Return True when bounds and multiplier signs certify ``q`` optimal."""
         return not any(m.any() for m in self._kkt_violations(prob, q, lam, at_low, at_up))
 
-    def _solve_active_set(self, config, prob, max_changes=6):
+    def _solve_active_set(self, config, prob, max_changes=6, candidates=3):
         """
-        Start from the previous goal's active set and repair it one bound at a time.
+        Start from the previous goal's active set and repair it a bound at a time.
 
-        Each pass solves the equality QP exactly; the most violated bound joins the active
-        set, else the bound with the worst multiplier sign leaves it. Returns a result only
-        when the KKT conditions certify it optimal (and its residual is within tolerance),
-        else None.
+        Each pass solves the equality QP exactly. A free cable that violates a bound
+        becomes active in exchange for one of the active bounds with the smallest
+        multipliers (the first of ``candidates`` that removes the violation, else the one
+        that leaves the fewest violations), so that the system stays square; with no
+        primal violation, the bound with the most negative multiplier leaves. Returns a
+        result only when the KKT conditions certify it optimal (and its residual is within
+        tolerance), else None (the caller then runs proxsuite).
         """
         at_low, at_up = (m.copy() for m in self._active)
-        for passes in range(max_changes):
-            q, lam = self._equality_qp(prob, at_low, at_up)
+        amat = prob.a_sparse if prob.a_sparse is not None else prob.a_eq
+        q, lam = self._equality_qp(prob, at_low, at_up)
+        for passes in range(max_changes + 1):
             below, above, bad_low, bad_up = self._kkt_violations(prob, q, lam, at_low, at_up)
-            if below.any() or above.any():  # the most violated bound becomes active
+            grad = prob.h_diag * q - amat.T @ lam  # bound multipliers (signed)
+            if below.any() or above.any():
+                if passes == max_changes:
+                    return None
                 gap = np.where(below, (prob.lower - q) / prob.lower, 0.0)
                 gap = np.maximum(gap, np.where(above, (q - prob.upper) / prob.upper, 0.0))
                 i = int(np.argmax(gap))
-                (at_low if below[i] else at_up)[i] = True
+                mult = np.where(at_low, grad, np.where(at_up, -grad, np.inf))
+                best = None
+                for j in np.argsort(mult)[:candidates]:
+                    if not np.isfinite(mult[j]):
+                        break
+                    low, up = at_low.copy(), at_up.copy()
+                    low[j] = up[j] = False
+                    (low if below[i] else up)[i] = True
+                    q2, lam2 = self._equality_qp(prob, low, up)
+                    viol = self._kkt_violations(prob, q2, lam2, low, up)
+                    count = int(viol[0].sum() + viol[1].sum())
+                    if best is None or count < best[0]:
+                        best = (count, low, up, q2, lam2)
+                    if count == 0:
+                        break
+                if best is None:
+                    return None
+                _, at_low, at_up, q, lam = best
                 continue
-            if bad_low.any() or bad_up.any():  # the worst multiplier leaves the active set
-                amat = prob.a_sparse if prob.a_sparse is not None else prob.a_eq
-                grad = prob.h_diag * q - amat.T @ lam
+            if bad_low.any() or bad_up.any():
+                if passes == max_changes:
+                    return None
                 score = np.where(bad_low, -grad, 0.0) + np.where(bad_up, grad, 0.0)
                 i = int(np.argmax(score))
                 at_low[i] = at_up[i] = False
+                q, lam = self._equality_qp(prob, at_low, at_up)
                 continue
             result = self._finish(config, prob, np.clip(q, prob.lower, prob.upper), passes)
             if not result.ok:
@@ -393,11 +421,10 @@ class StaticsSolver:
             if result is not None:
                 self._stale = True
                 return result
-        if self._stale:
-            # proxsuite's previous result is goals old: start it afresh, a stale warm start
-            # can stall for hundreds of iterations
-            self._warm = False
-            self._stale = False
+        # A warm start from a stale result (goals old) can stall: give it few iterations;
+        # if it does not converge, the cold retry below starts afresh.
+        self._qp_max_iter = self.warm_max_iter if self._stale else self.max_iter
+        self._stale = False
         was_warm = self._warm
         result = self._solve_proxsuite(config, prob)
         if result.code == 'SOLVER_ERROR' and result.q is not None:
