@@ -9,8 +9,13 @@ they are recovered afterwards from the node equations to report the node residua
 
 QP: minimise ``sum f^2 / (2K) = 1/2 q^T diag(l^2/K) q`` over the cables subject to the
 per-body equilibrium, equal tension along every clustered actuator's route, and box bounds
-``q_min <= q <= min(K (1 - l0_min / l), f_max / l)``. A persistent, warm-started
-``proxsuite.proxqp.dense.QP`` solves it; the active set is then polished exactly.
+``q_min <= q <= min(K (1 - l0_min / l), f_max / l)``.
+
+Solving a stream of goals: the previous goal's active bounds are tried first (the equality
+QP on that active set, solved exactly, repaired a bound at a time and accepted only when the
+KKT conditions certify it optimal). Otherwise a persistent, warm-started
+``proxsuite.proxqp.dense.QP`` (box bounds, scaled variables so that H = I) solves it and
+its active set is then re-solved exactly ("polish"), so the residual is at rounding level.
 """
 
 from dataclasses import dataclass, field

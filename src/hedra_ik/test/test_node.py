@@ -163,3 +163,19 @@ def test_parameters_rebuild_or_reject(graph):
     assert node.solver.model.name == 'prototype'
     desc = node.describe_parameter('k_rim')
     assert desc.description and desc.floating_point_range
+
+
+def test_markers_bars_red_cables_by_tension(paper):
+    from hedra_ik.ik_node import markers_from_result
+    from builtin_interfaces.msg import Time
+    res = paper.solve_shape(0.4, 0.0)
+    array = markers_from_result(res, Time())
+    bars, cables = array.markers
+    assert bars.ns == 'hedra_bars' and bars.color.r > 0.8 and bars.color.g < 0.2
+    assert len(bars.points) == 2 * 6 * 6 and bars.header.frame_id == 'hedra_base'
+    assert len(cables.points) == 2 * 45 and len(cables.colors) == 2 * 45
+    top = int(res.statics.tensions.argmax())
+    low = int(res.statics.tensions.argmin())
+    assert cables.colors[2 * top].r == pytest.approx(1.0)
+    assert cables.colors[2 * low].r < cables.colors[2 * top].r
+    assert markers_from_result(paper.solve_pose([0, 0, 0.7], [0, 0, 0, 0]), Time()).markers == []
