@@ -358,6 +358,35 @@ def test_real_build_reads_sf_only_with_outputs_on(firmware):
         b.close()
 
 
+def test_real_build_decodes_quadrature_encoders(firmware):
+    """
+    The real build's PCINT2 decoder, fed quadrature edges by the runner on port K.
+
+    Counts and velocity follow exactly; edges far faster than any motor turns are an ENCODER
+    fault (and are miscounted: the ISR cannot follow 100 000 edges/s).
+    """
+    b = SimBoard(elf=REAL_ELF)
+    try:
+        c = Link(b.path)
+        assert isinstance(c.request(p.HelloReq(), timeout=5.0), p.Hello)
+        b.command('quad 0 1000 5000')
+        b.command('quad 1 -600 3000')
+        st = c.wait_for(lambda s: 300 < s.motors[0].position < 700)
+        assert st.motors[0].velocity == pytest.approx(5000, abs=60)
+        assert st.motors[1].velocity == pytest.approx(-3000, abs=60)
+        st = c.wait_for(lambda s: s.motors[0].position == 1000 and s.motors[1].position == -600,
+                        timeout=2.0)
+        assert not any(m.faults for m in st.motors)
+        b.command('quad 2 300 100000')
+        st = c.wait_for(lambda s: s.motors[2].faults, timeout=2.0)
+        assert st.motors[2].faults == p.FAULT_ENCODER
+        assert [m.position for m in st.motors][:2] == [1000, -600]
+        assert not (st.motors[0].faults or st.motors[1].faults or st.motors[3].faults)
+        c.close()
+    finally:
+        b.close()
+
+
 def test_runner_follows_wall_clock(link):
     """With --realtime (the default) simulated time never runs ahead of the wall clock."""
     t0, a = time.monotonic(), link.status().uptime_ms

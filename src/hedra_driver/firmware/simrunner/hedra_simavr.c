@@ -24,6 +24,9 @@
  *                            jam M 0|1        block motor M's simulated shaft (1) or free it
  *                            stall M / unstall M            the same (mock board words)
  *                            overload M 0|1   external torque back-driving motor M's shaft
+ *                            quad M N [HZ]    N quadrature steps (sign = direction) on motor
+ *                                             M's encoder pins at HZ edges/s (default 2000),
+ *                                             for the real-pin build's PCINT decoder
  *                            reset | reboot   reset the MCU now (the port stays open)
  *                            stats            print a STATS line on stdout (below)
  *                            quit             exit
@@ -61,6 +64,7 @@
 
 #include "avr_ioport.h"
 #include "avr_uart.h"
+#include "sim_interrupts.h"
 #include "sim_avr.h"
 #include "sim_elf.h"
 #include "sim_irq.h"
@@ -85,6 +89,18 @@ static const int kD2Bit[MOTORS] = {1, 3, 5, 7};
 static const char kJamPort = 'L';
 static const int kJamBit[MOTORS] = {0, 1, 2, 3};
 static const int kOverloadBit[MOTORS] = {4, 5, 6, 7}; /* D45..D42 = PL4..PL7, sim plant only */
+/* Encoder of motor m (real-pin build): A = PK(2m), B = PK(2m+1) (A8..A15). */
+static const char kEncPort = 'K';
+#define PINK_ADDR 0x106
+#define PCMSK2_ADDR 0x6D
+/* libsimavr 1.6 models pin-change interrupts only on port B of the ATmega2560; the runner
+ * supplies PCINT2 (port K) for the encoder lines it drives: vector 11, PCICR.PCIE2 (0x68
+ * bit 2), PCIFR.PCIF2 (0x3B bit 2). */
+static avr_int_vector_t g_pcint2 = {
+    .vector = 11,
+    .enable = {.reg = 0x68, .bit = 2, .mask = 1},
+    .raised = {.reg = 0x3B, .bit = 2, .mask = 1},
+};
 
 struct ring {
     uint8_t buf[RING];
@@ -121,6 +137,11 @@ static int g_sf[MOTORS];       /* 1 = fault asserted (line low) */
 static int g_sf_follows_d2;    /* model the MC33926: SF also low while D2 is low */
 static int g_d2[MOTORS];
 static int g_jam[MOTORS];
+struct quad_gen {
+    long long left;           /* steps still to emit, sign = direction */
+    avr_cycle_count_t period; /* cycles between edges */
+};
+static struct quad_gen g_quad[MOTORS];
 static int g_overload[MOTORS];
 static struct fault_event g_events[8];
 static int g_event_count;
@@ -288,12 +309,53 @@ static void mcu_reset(const char *why)
     paint_ram();
     g_reset_cycle = g_avr->cycle;
     g_xon = 1;
-    for (int m = 0; m < MOTORS; m++)
+    for (int m = 0; m < MOTORS; m++) {
         g_d2[m] = 0; /* inputs after reset: the carrier pulls D2 low */
+        g_quad[m].left = 0;
+    }
     g_loops = g_busy_count = g_busy_sum = g_busy_max = g_rise_cycle = 0;
     g_rx_bytes = g_tx_bytes = 0;
     drive_inputs();
     logf_("MCU reset (%s)", why);
+}
+
+/* --- quadrature encoder signals (for the real-pin build's PCINT decoder) ------------ */
+
+/* AB (A = bit 1) for increasing counts: 00 10 11 01 (A leads B), as the firmware decodes. */
+static const uint8_t kGray[4] = {0, 2, 3, 1};
+
+static avr_cycle_count_t quad_edge(avr_t *avr, avr_cycle_count_t when, void *param)
+{
+    int m = (int)(intptr_t)param;
+    struct quad_gen *q = &g_quad[m];
+    if (q->left == 0)
+        return 0;
+    uint8_t pins = avr->data[PINK_ADDR];
+    uint8_t ab = (uint8_t)((((pins >> (2 * m)) & 1) << 1) | ((pins >> (2 * m + 1)) & 1));
+    int i = 0;
+    while (i < 4 && kGray[i] != ab)
+        i++;
+    uint8_t next = kGray[(i + (q->left > 0 ? 1 : 3)) & 3];
+    q->left += q->left > 0 ? -1 : 1;
+    /* exactly one of A and B changes: raise only that pin (each raise is a pin change) */
+    int bit = (next ^ ab) & 2 ? 2 * m : 2 * m + 1;
+    int level = (next ^ ab) & 2 ? (next >> 1) & 1 : next & 1;
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(kEncPort), bit), level);
+    if (avr->data[PCMSK2_ADDR] & (1u << bit))
+        avr_raise_interrupt(avr, &g_pcint2);
+    return q->left ? when + q->period : 0;
+}
+
+static int quad_start(int m, long long steps, long rate_hz)
+{
+    if (rate_hz <= 0 || rate_hz > 1000000)
+        return 0;
+    avr_cycle_timer_cancel(g_avr, quad_edge, (void *)(intptr_t)m);
+    g_quad[m].left = steps;
+    g_quad[m].period = F_CPU_HZ / (avr_cycle_count_t)rate_hz;
+    if (steps)
+        avr_cycle_timer_register(g_avr, g_quad[m].period, quad_edge, (void *)(intptr_t)m);
+    return 1;
 }
 
 /* --- commands ----------------------------------------------------------------------- */
@@ -349,6 +411,14 @@ static void command(char *line)
         g_jam[m] = 1;
     } else if (!strcmp(word, "unstall") && motor_ok) {
         g_jam[m] = 0;
+    } else if (!strcmp(word, "quad") && args == 2 && motor_ok) {
+        long long steps = 0;
+        long rate = 2000;
+        sscanf(line, "%*s %*d %lld %ld", &steps, &rate);
+        if (!quad_start(m, steps, rate)) {
+            answer(0, line);
+            return;
+        }
     } else if (!strcmp(word, "overload") && args == 2 && motor_ok) {
         g_overload[m] = v != 0;
     } else if (!strcmp(word, "reset") || !strcmp(word, "reboot")) {
@@ -583,6 +653,7 @@ int main(int argc, char **argv)
         return 1;
     }
     avr_init(g_avr);
+    avr_register_vector(g_avr, &g_pcint2);
     fw.frequency = F_CPU_HZ;
     avr_load_firmware(g_avr, &fw);
     g_static_end = RAM_START + fw.datasize + fw.bsssize;
