@@ -356,6 +356,7 @@ class GripperNode(Node):
             self._max_effort = max_effort
             self.behaviour.start(self._last_t(), goal.position, max_effort)
             self._running_key = key
+            self._results.clear()  # results of earlier goals nobody waits for any more
         period = 1.0 / self._param('control_rate')
         while rclpy.ok(context=self.context):
             with self._lock:
@@ -375,14 +376,14 @@ class GripperNode(Node):
                     return self._result_msg(result, 'canceled')
                 result = self._results.pop(key, None)
                 out = self._output
-            if result is not None:
-                msg = self._result_msg(result, result.message)
-                if result.outcome == bh.SUCCEEDED:
-                    goal_handle.succeed()
-                else:
-                    self.get_logger().warn(f'grasp goal aborted: {result.message}')
-                    goal_handle.abort()
-                return msg
+                if result is not None:  # end the goal under the lock: no preempt races
+                    msg = self._result_msg(result, result.message)
+                    if result.outcome == bh.SUCCEEDED:
+                        goal_handle.succeed()
+                    else:
+                        self.get_logger().warn(f'grasp goal aborted: {result.message}')
+                        goal_handle.abort()
+                    return msg
             if out is not None:
                 feedback = Grasp.Feedback()
                 feedback.position = float(out.position)

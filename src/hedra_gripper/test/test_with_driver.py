@@ -70,7 +70,11 @@ class DriverRig:
         self.driver = driver_node.DriverNode(context=self.context, parameter_overrides=[
             Parameter('port', value=str(tmp_path / 'board')),
             Parameter('calibration_file', value=str(cal)),
-            Parameter('connect_timeout', value=5.0)])
+            Parameter('connect_timeout', value=5.0),
+            # The board thread shares this process's GIL with the executors: allow for a
+            # loaded CI machine (a real USB board answers within the default 40 ms).
+            Parameter('reply_timeout', value=0.25), Parameter('retries', value=4),
+            Parameter('watchdog_ms', value=1000)])
         self.node = GripperNode(context=self.context, parameter_overrides=[
             Parameter('joint_state_timeout', value=2.0),
             Parameter('board_status_timeout', value=2.0)])
@@ -83,7 +87,7 @@ class DriverRig:
         # gripper node (whose action execute loop waits) on a multi-threaded one.
         self.driver_executor = SingleThreadedExecutor(context=self.context)
         self.driver_executor.add_node(self.driver)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)
         for n in (self.node, self.peer):
             self.executor.add_node(n)
         from rclpy.lifecycle import TransitionCallbackReturn
