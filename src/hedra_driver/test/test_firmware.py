@@ -387,6 +387,36 @@ def test_real_build_decodes_quadrature_encoders(firmware):
         b.close()
 
 
+def test_real_build_current_sense_and_overcurrent(firmware):
+    """The real build reads FB (0.525 V/A) on the ADC; above max_current for 100 ms latches."""
+    b = SimBoard(elf=REAL_ELF)
+    try:
+        c = Link(b.path)
+        assert isinstance(c.request(p.HelloReq(), timeout=5.0), p.Hello)
+        for m, mv in enumerate((525, 1050, 0, 2100)):
+            b.command(f'fb {m} {mv}')
+        c.wait_for(lambda s: all(s.motors[m].current_ma > 0 for m in (0, 1, 3)))
+        st = c.status()
+        for m, amps in enumerate((1.0, 2.0, 0.0, 4.0)):
+            # 10-bit ADC on 5 V: 9.3 mA per LSB
+            assert st.motors[m].current_ma == pytest.approx(amps * 1000, abs=10), st.motors[m]
+        assert not any(m.faults for m in st.motors)  # disabled motors: no OVERCURRENT
+        assert c.request(p.SetLimits(1, -1000, 1000, 3000, 1500)) == p.Ack(p.SET_LIMITS)
+        assert c.request(p.Enable(0b0011)) == p.Ack(p.ENABLE)
+        t0 = c.status().uptime_ms
+        st = c.wait_for(lambda s: s.motors[1].faults, timeout=1.0)
+        assert st.motors[1].faults == p.FAULT_OVERCURRENT and not st.motors[1].enabled
+        assert st.uptime_ms - t0 >= 95
+        assert st.motors[0].enabled and not st.motors[0].faults  # 1 A under its 2 A limit
+        b.command('fb 1 0')
+        c.wait_for(lambda s: s.motors[1].current_ma == 0)
+        assert c.request(p.ClearFaults(2)) == p.Ack(p.CLEAR_FAULTS)
+        assert not c.status().motors[1].faults
+        c.close()
+    finally:
+        b.close()
+
+
 def test_runner_follows_wall_clock(link):
     """With --realtime (the default) simulated time never runs ahead of the wall clock."""
     t0, a = time.monotonic(), link.status().uptime_ms

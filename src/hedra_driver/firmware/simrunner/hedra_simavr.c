@@ -24,6 +24,8 @@
  *                            jam M 0|1        block motor M's simulated shaft (1) or free it
  *                            stall M / unstall M            the same (mock board words)
  *                            overload M 0|1   external torque back-driving motor M's shaft
+ *                            fb M MV          motor M's current-sense (FB, ADC0+M) voltage, mV
+ *                                             (0.525 V/A; real-pin build)
  *                            quad M N [HZ]    N quadrature steps (sign = direction) on motor
  *                                             M's encoder pins at HZ edges/s (default 2000),
  *                                             for the real-pin build's PCINT decoder
@@ -62,6 +64,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "avr_adc.h"
 #include "avr_ioport.h"
 #include "avr_uart.h"
 #include "sim_interrupts.h"
@@ -143,6 +146,7 @@ struct quad_gen {
 };
 static struct quad_gen g_quad[MOTORS];
 static int g_overload[MOTORS];
+static uint32_t g_fb_mv[MOTORS]; /* MC33926 FB voltage on ADC0..3 (real-pin build), mV */
 static struct fault_event g_events[8];
 static int g_event_count;
 
@@ -285,6 +289,8 @@ static void drive_inputs(void)
         on[MOTORS + m] = g_overload[m];
     }
     drive_port_n(kJamPort, bits, on, 2 * MOTORS, 1);
+    for (int m = 0; m < MOTORS; m++)
+        avr_raise_irq(avr_io_getirq(g_avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + m), g_fb_mv[m]);
 }
 
 /* Fills the SRAM with a pattern: what the firmware never writes (above .bss, below the
@@ -419,6 +425,8 @@ static void command(char *line)
             answer(0, line);
             return;
         }
+    } else if (!strcmp(word, "fb") && args == 2 && motor_ok && v >= 0 && v <= 5000) {
+        g_fb_mv[m] = (uint32_t)v;
     } else if (!strcmp(word, "overload") && args == 2 && motor_ok) {
         g_overload[m] = v != 0;
     } else if (!strcmp(word, "reset") || !strcmp(word, "reboot")) {
@@ -659,6 +667,7 @@ int main(int argc, char **argv)
     g_static_end = RAM_START + fw.datasize + fw.bsssize;
     g_avr->frequency = F_CPU_HZ;
     g_avr->sleep = sleep_nothing;
+    g_avr->vcc = g_avr->avcc = g_avr->aref = 5000; /* mV: the Mega's 5 V, ADC on AVcc */
 
     uint32_t flags = 0;
     avr_ioctl(g_avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
