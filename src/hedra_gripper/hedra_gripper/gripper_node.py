@@ -19,6 +19,7 @@ lives in :mod:`hedra_gripper.behaviour`, the model in :mod:`hedra_gripper.kinema
 """
 
 import math
+import sys
 import threading
 
 from hedra_gripper import behaviour as bh
@@ -412,7 +413,7 @@ class GripperNode(Node):
 
 
 def main(args=None):
-    """Run the gripper node on a multi-threaded executor."""
+    """Run the gripper node on a multi-threaded executor; 1 on an invalid configuration."""
     rclpy.init(args=args)
     node = None
     try:
@@ -422,11 +423,15 @@ def main(args=None):
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (ValueError, OSError) as exc:  # bad profile or parameters: say why, do not start
+        print(f'gripper_node: not starting: {type(exc).__name__}: {exc}', file=sys.stderr)
+        return 1
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
