@@ -109,8 +109,8 @@ class Spring:
 
     @property
     def max_pull(self):
-        """Slider travel from fully open to fully closed, m."""
-        return self.open_length - self.closed_length
+        """Slider travel from fully open to fully closed, m (rounded to 1e-12 m)."""
+        return round(self.open_length - self.closed_length, 12)
 
     def length(self, pull):
         """Spring length at a pull, m."""
