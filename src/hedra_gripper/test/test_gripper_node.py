@@ -7,6 +7,7 @@ silence exactly; ``test_with_driver.py`` runs the main cases against the real dr
 mock board over a pty.
 """
 
+import os
 import threading
 import time
 
@@ -24,6 +25,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
 TIMEOUT = 20.0  # s, generous: the CI machine is shared
+DOMAIN_ID = 50 + os.getpid() % 50  # private to this process: other suites run meanwhile
 
 
 class Rig:
@@ -32,7 +34,7 @@ class Rig:
     def __init__(self, obj=None, **params):
         """Start everything; ``params`` override gripper_node parameters."""
         self.context = Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         self.plant = GripperPlant(obj=obj)
         overrides = [Parameter('open_position', value=OPEN_REST_LENGTH),
                      Parameter('position_per_pull', value=-1.0),
