@@ -129,6 +129,14 @@ class SimBoard:
         line = self._wait_line('STATS ')
         return {k: float(v) for k, v in re.findall(r'(\w+)=([0-9.]+)', line)}
 
+    def outputs(self):
+        """Return the bridge outputs (real-pin build) as {motor: {dir, d2, en, pwm, top}}."""
+        self.proc.stdin.write('outputs\n')
+        self.proc.stdin.flush()
+        line = self._wait_line('OUTPUTS ')
+        return {int(m): {k: int(v) for k, v in re.findall(r'(\w+):(\d+)', fields)}
+                for m, fields in re.findall(r'm(\d)=(\S+)', line)}
+
     def close(self):
         """Close stdin (the runner exits on EOF), kill it if it does not."""
         try:
@@ -412,6 +420,36 @@ def test_real_build_current_sense_and_overcurrent(firmware):
         c.wait_for(lambda s: s.motors[1].current_ma == 0)
         assert c.request(p.ClearFaults(2)) == p.Ack(p.CLEAR_FAULTS)
         assert not c.status().motors[1].faults
+        c.close()
+    finally:
+        b.close()
+
+
+def test_real_build_drives_the_bridges_as_documented(firmware):
+    """
+    PWM on IN1, direction on IN2 (duty inverted in reverse), D2 = outputs on, EN held high.
+
+    The loop is P only (kp 0.01/count): a 30-count error is a duty of 0.3 = 120 of TOP 400.
+    """
+    b = SimBoard(elf=REAL_ELF)
+    try:
+        c = Link(b.path)
+        assert isinstance(c.request(p.HelloReq(), timeout=5.0), p.Hello)
+        out = b.outputs()
+        assert all(o['en'] == 1 and o['top'] == 400 and o['pwm'] == 0 and o['dir'] == 0
+                   for o in out.values()), out
+        assert c.request(p.Enable(0b0011)) == p.Ack(p.ENABLE)
+        c.request(p.SetTargets((30, -30, 0, 0)))
+        t0 = c.status().uptime_ms
+        c.wait_for(lambda s: s.uptime_ms > t0 + 40)  # setpoints slewed there (10 ms)
+        out = b.outputs()
+        assert out[0] == {'dir': 0, 'd2': 1, 'en': 1, 'pwm': 120, 'top': 400}, out
+        assert out[1] == {'dir': 1, 'd2': 1, 'en': 1, 'pwm': 400 - 120, 'top': 400}, out
+        # disabled motors: no drive (D2 is high only for a brief SF probe, in brake)
+        assert all(out[m]['pwm'] == 0 and out[m]['dir'] == 0 for m in (2, 3)), out
+        assert c.request(p.Disable(0b0011)) == p.Ack(p.DISABLE)
+        out = b.outputs()
+        assert all(out[m]['pwm'] == 0 and out[m]['dir'] == 0 for m in range(4)), out
         c.close()
     finally:
         b.close()

@@ -31,8 +31,12 @@
  *                                             for the real-pin build's PCINT decoder
  *                            reset | reboot   reset the MCU now (the port stays open)
  *                            stats            print a STATS line on stdout (below)
+ *                            outputs          print an OUTPUTS line: per motor the DIR, D2
+ *                                             and EN pin levels and the PWM compare value
+ *                                             and TOP (real-pin build)
  *                            quit             exit
- *                          each answered "OK <line>" or "ERR <line>" on stdout (not stats)
+ *                          each answered "OK <line>" or "ERR <line>" on stdout (not stats
+ *                          and outputs)
  *     --quiet              no log lines on stderr
  *
  * stdout: the first line is "PTY <path>"; then command answers and, per "stats" command:
@@ -384,6 +388,24 @@ static void print_stats(void)
     fflush(g_out);
 }
 
+/* The real-pin build's bridge outputs as the MCU drives them (pins.h): per motor the IN2 (DIR)
+ * and D2 bits of PORTA, EN of PORTC, and the PWM compare value and TOP of its timer (simavr
+ * does not generate the phase-correct PWM waveform, so the registers are reported). */
+static uint16_t reg16(uint16_t lo) { return (uint16_t)(g_avr->data[lo] | (g_avr->data[lo + 1] << 8)); }
+
+static void print_outputs(void)
+{
+    static const uint16_t ocr[MOTORS] = {0xA8, 0xAA, 0xAC, 0x98}; /* OCR4A/B/C, OCR3A */
+    static const uint16_t icr[MOTORS] = {0xA6, 0xA6, 0xA6, 0x96}; /* ICR4, ICR3 */
+    uint8_t porta = g_avr->data[0x22], portc = g_avr->data[0x28];
+    fprintf(g_out, "OUTPUTS");
+    for (int m = 0; m < MOTORS; m++)
+        fprintf(g_out, " m%d=dir:%d,d2:%d,en:%d,pwm:%u,top:%u", m, (porta >> (2 * m)) & 1,
+                (porta >> (2 * m + 1)) & 1, (portc >> (7 - m)) & 1, reg16(ocr[m]), reg16(icr[m]));
+    fprintf(g_out, "\n");
+    fflush(g_out);
+}
+
 static void answer(int ok, const char *line)
 {
     fprintf(g_out, "%s %s\n", ok ? "OK" : "ERR", line);
@@ -435,6 +457,9 @@ static void command(char *line)
         return;
     } else if (!strcmp(word, "stats")) {
         print_stats();
+        return;
+    } else if (!strcmp(word, "outputs")) {
+        print_outputs();
         return;
     } else if (!strcmp(word, "quit")) {
         g_stop = 1;
