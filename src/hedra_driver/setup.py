@@ -8,7 +8,8 @@ setup(
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name, ['package.xml', 'README.md', 'PROTOCOL.md']),
+        ('share/' + package_name + '/config', ['config/calibration.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -18,6 +19,9 @@ setup(
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'driver_node = hedra_driver.driver_node:main',
+            'hedra-mock-board = hedra_driver.mock_board:main',
+        ],
     },
 )

@@ -21,6 +21,8 @@
 #                         (= motor torque constant * gear_ratio * efficiency / radius) PLACEHOLDER
 #   free_current          A, current drawn with no cable load                      PLACEHOLDER
 #   max_current           A, current limit sent to the board (SET_LIMITS)
+#   command               cable (default): a /hedra/cable_command must name it; actuator: only
+#                         /hedra/actuator_command moves it (e.g. the gripper)
 schema: hedra.calibration/1
 actuators:
   a0:
@@ -72,6 +74,7 @@ actuators:
     # Gripper cable on a 5 mm spool (hedra_gripper profile): counts 0 = fully open, the
     # rest length is the free cable length, 20 mm of pull closes the jaws.
     motor: 3
+    command: actuator
     pulley_radius: 0.005
     gear_ratio: 156
     counts_per_motor_rev: 20

@@ -44,6 +44,8 @@ class MotorState:
     over_current_s: float = 0.0
     saturated_s: float = 0.0
     saturated_from: int = 0
+    loop_output: float = 0.0  # position loop output before the current limit
+    current_scale: float = 1.0
     encoder_glitch: int = 0  # counts added once at the next loop (fault injection)
     history: List[int] = field(default_factory=list)
 
@@ -190,6 +192,7 @@ class BoardLogic:
                 m.integral = 0.0
                 m.prev_error = 0.0
                 m.saturated_s = m.over_current_s = 0.0
+                m.current_scale = 1.0
                 m.enabled = True
         return None
 
@@ -300,7 +303,7 @@ class BoardLogic:
             m.encoder_glitch = 0
         prev = m.position
         m.raw = raw
-        m.position = int(math.floor(raw - m.offset + 1e-9))
+        m.position = int(round(raw - m.offset))
         m.current = float(current)
         step = m.position - prev
         m.history.append(m.position)
@@ -323,7 +326,7 @@ class BoardLogic:
                 self._fault(m, p.FAULT_OVERCURRENT)
         else:
             m.over_current_s = 0.0
-        if m.enabled and abs(duty) >= 0.99:
+        if m.enabled and abs(m.loop_output) >= 0.99:  # the loop output, before current limit
             if m.saturated_s == 0.0:
                 m.saturated_from = m.position
             m.saturated_s += dt
@@ -350,9 +353,14 @@ class BoardLogic:
         m.prev_error = error
         duty = m.kp * error + m.ki * m.integral + m.kd * derivative
         duty = max(-1.0, min(1.0, duty))
+        m.loop_output = duty
+        # Current limit: scale the duty down while the current is above the limit and let
+        # the scale recover (at 2 /s) while it is below.
         limit_a = (m.cmd_current or m.max_current) / 1000.0
-        if limit_a > 0 and abs(m.current) > limit_a:
-            duty *= limit_a / abs(m.current)
-        elif limit_a <= 0:
-            duty = 0.0
-        return duty
+        if limit_a <= 0:
+            m.current_scale = 0.0
+        elif abs(m.current) > limit_a:
+            m.current_scale = max(0.0, m.current_scale * limit_a / abs(m.current))
+        else:
+            m.current_scale = min(1.0, m.current_scale + 2.0 * dt)
+        return duty * m.current_scale

@@ -56,6 +56,7 @@ class ActuatorCalibration:
     tension_per_amp: float
     free_current: float
     max_current: float
+    command: str = 'cable'
 
     @property
     def counts_per_metre(self) -> float:
@@ -125,6 +126,10 @@ class Calibration:
         """Actuators keyed by name."""
         return {a.name: a for a in self.actuators}
 
+    def cable_actuators(self) -> List[ActuatorCalibration]:
+        """Return the actuators a CableCommand must name (``command: cable``)."""
+        return [a for a in self.actuators if a.command == 'cable']
+
     def by_motor(self) -> Dict[int, ActuatorCalibration]:
         """Actuators keyed by board motor index."""
         return {a.motor: a for a in self.actuators}
@@ -153,6 +158,7 @@ _FIELDS = {
     'tension_per_amp': (float, False, 0.0),
     'free_current': (float, False, 0.0),
     'max_current': (float, False, 2.0),
+    'command': (str, False, 'cable'),
 }
 
 
@@ -204,6 +210,8 @@ def _actuator(name: str, raw: Mapping) -> ActuatorCalibration:
         bad('max_current', 'must be in (0, 65.535] A')
     if v['counting_mode'] not in COUNTING_MODES:
         bad('counting_mode', 'must be x1, x2 or x4')
+    if v['command'] not in ('cable', 'actuator'):
+        bad('command', 'must be cable (follows CableCommand) or actuator (ActuatorCommand only)')
     if v['direction'] not in (-1, 1):
         bad('direction', 'must be +1 or -1')
     partial = ActuatorCalibration(name=name, min_rest_length=0.0, max_rest_length=0.0, **{
