@@ -130,7 +130,7 @@ class SimBoard:
         return {k: float(v) for k, v in re.findall(r'(\w+)=([0-9.]+)', line)}
 
     def outputs(self):
-        """Return the bridge outputs (real-pin build) as {motor: {dir, d2, en, pwm, top}}."""
+        """Read the bridge pins and PWM registers (real-pin build), per motor a dict."""
         self.proc.stdin.write('outputs\n')
         self.proc.stdin.flush()
         line = self._wait_line('OUTPUTS ')

@@ -55,9 +55,11 @@ class FirmwareRig:
         cal.write_text(yaml.safe_dump(CALIBRATION))
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
+        # A simulated board on a busy machine answers later than a real one: a longer reply
+        # timeout than the 40 ms default, so that a slow reply is not taken for a lost link.
         params = {'port': self.board.path, 'calibration_file': str(cal),
                   'connect_timeout': 5.0, 'reconnect_backoff_initial': 0.05,
-                  'reconnect_backoff_max': 0.2}
+                  'reconnect_backoff_max': 0.2, 'reply_timeout': 0.15}
         self.node = DriverNode(context=self.ctx, parameter_overrides=[
             Parameter(k, value=v) for k, v in params.items()])
         self.peer = rclpy.create_node('firmware_test_peer', context=self.ctx)
