@@ -44,14 +44,23 @@ driver_node:
     baud: 1000000               # bit/s, the simulated board's pacing rate (sim: hedra-sim-board)
     calibration_file: paper_sim_calibration.yaml  # drive train; a bare name is looked up in
                                 # share/hedra_bringup/config by hedra-bringup and the launch file
-    watchdog_ms: 250            # ms of host silence before the board stops (driver, issue 4)
-    cycle_rate: 100.0           # Hz, board request/reply cycles (driver)
-    status_rate: 50.0           # Hz, /hedra/joint_states and /hedra/board_status (driver)
+    watchdog_ms: 1000           # ms of host silence before the board stops (bringup: the
+                                # simulated board on a shared 2-core machine; driver: 250,
+                                # which prototype.yaml keeps for the real robot)
+    cycle_rate: 15.0            # Hz, board request/reply cycles (bringup: one 46-motor
+                                # SET_TARGETS + STATUS exchange is ~1 kB, 10 ms on the wire
+                                # at 1 Mbaud, 20+ ms with the simulated board's latency; a
+                                # cycle longer than its period starves the driver's
+                                # status timer, which shares its callback group; driver: 100)
+    status_rate: 20.0           # Hz, /hedra/joint_states and /hedra/board_status (bringup:
+                                # 46 actuators per message; driver: 50)
     diagnostics_rate: 1.0       # Hz, /diagnostics (driver)
-    command_timeout: 0.5        # s, older commands are stale and never move a motor (driver)
-    reply_timeout: 0.1          # s per attempt; 45 motors' STATUS at 1 Mbaud on a loaded
-                                # 2-core machine (sim's closed-loop test uses 0.1)
-    retries: 2                  # extra attempts before the link counts as lost (driver)
+    command_timeout: 1.0        # s, older commands are stale and never move a motor
+                                # (bringup: IK -> driver latency under load; driver: 0.5)
+    reply_timeout: 0.25         # s per attempt (bringup): the simulated board computes the
+                                # physics in the same Python process that answers; on a
+                                # loaded 2-core machine its replies come late (driver: 0.04)
+    retries: 3                  # extra attempts before the link counts as lost (bringup)
     reconnect_backoff_initial: 0.1  # s, first reconnect delay (driver)
     reconnect_backoff_max: 2.0  # s, longest reconnect delay, doubling (driver)
     settle_delay: 0.0           # s after opening before the handshake; a pty does not reset
@@ -71,7 +80,12 @@ gripper_node:
     open_position: 0.10         # m, gripper cable rest length fully open (calibration: 0.10)
     position_per_pull: -1.0     # m of rest length per m of pull: winding in shortens it
     goal_tolerance: 0.002       # m of aperture (gripper)
-    stall_velocity_threshold: 0.005  # m/s of aperture: slower may be a stall (gripper)
+    stall_velocity_threshold: 0.015  # m/s of aperture: slower may be a stall (bringup: above
+                                # the ~9 mm/s approach that max_speed gives, so a stall is a
+                                # load 2 N above the spring held for stall_timeout; with
+                                # 20 Hz feedback here the jaws otherwise crush the soft ball
+                                # into the current limit and the board latches OVERCURRENT;
+                                # gripper: 0.005)
     stall_timeout: 0.25         # s the stall condition must hold (gripper)
     stall_effort_threshold: 2.0 # N above the empty-gripper tension that counts as a load
     stall_effort_fraction: 0.9  # fraction of max_effort that counts as a load (gripper)
@@ -85,10 +99,16 @@ gripper_node:
     effort_per_amp: 35.0        # N/A, = the calibration's gripper tension_per_amp
     free_current: 0.08          # A, = the calibration's gripper free_current
     current_limit_margin: 1.25  # current limit = free + margin * max_effort / effort_per_amp
-    max_speed: 0.0              # m/s of pull, 0 = the calibration's max_cable_speed
-    control_rate: 50.0          # Hz, behaviour loop (gripper)
+    max_speed: 0.004            # m/s of pull (bringup: slow closing, ~9 mm/s of aperture,
+                                # see stall_velocity_threshold; gripper: 0 = the
+                                # calibration's 0.02 m/s)
+    control_rate: 20.0          # Hz, behaviour loop and actuator commands (bringup: every
+                                # command is a callback in the driver's busy callback group,
+                                # and joint states come at 20 Hz; gripper: 50)
     state_rate: 20.0            # Hz, /hedra/gripper/state (gripper)
-    joint_state_timeout: 0.5    # s without joint states before the driver counts as gone
-    board_status_timeout: 1.0   # s without board status before the driver counts as gone
+    joint_state_timeout: 2.5    # s without joint states before the driver counts as gone
+                                # (bringup: loaded machine, 20 Hz joint states; gripper: 0.5)
+    board_status_timeout: 3.0   # s without board status before the driver counts as gone
+                                # (bringup, as above; gripper: 1.0)
     allow_stalling: true        # a stall on an object ends the goal SUCCEEDED, stalled true
     require_board_status: true  # the driver counts as gone without /hedra/board_status

@@ -87,8 +87,10 @@ class HedraGraph:
         if self.hardware == 'mock':
             args = ['--baud', self.baud, '--motors', max(4, motors)]
         else:
+            # 250 Hz board loop (the firmware's is 500 Hz): the Python position loops of 46
+            # motors at 500 Hz cost as much as the physics on this 2-core machine.
             args = ['--profile', self.profile_name, '--calibration', self.calibration_file,
-                    '--baud', self.baud, '--ros']
+                    '--baud', self.baud, '--loop-hz', 250, '--ros']
         self.board = BoardProcess(self.hardware, args + self.board_args,
                                   log_path=os.path.join(self.log_dir, 'board.log'),
                                   start_timeout=120.0)
