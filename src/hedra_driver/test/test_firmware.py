@@ -242,13 +242,17 @@ def test_build_fits_the_mega(firmware):
 
 
 def test_real_build_has_no_plant_and_sim_build_has_one(firmware):
-    """The HAL seam: the plant exists only in the simulator build."""
+    """The HAL seam: the plant exists only in the simulator build; no heap in either."""
     def symbols(elf):
         return subprocess.run(['avr-nm', '-C', elf], capture_output=True, text=True,
                               check=True).stdout
-    assert 's_plant' in symbols(SIM_ELF)
+    sim = symbols(SIM_ELF)
+    assert 's_plant' in sim
     real = symbols(REAL_ELF)
     assert 's_plant' not in real and '__vector_' in real
+    # no dynamic allocation linked in (malloc, free, operator new/delete)
+    for table in (sim, real):
+        assert not re.search(r' (malloc|free|realloc|operator new|operator delete)\b', table)
 
 
 # ------------------------------------------------------------------ runner
