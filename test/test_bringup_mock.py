@@ -1,0 +1,174 @@
+"""
+hedra-bringup end to end on the mock board: start, serve a goal, stop cleanly.
+
+Starts ``hedra-bringup --hardware mock --profile prototype --enable`` as a process (it
+starts ``hedra-mock-board`` as its child), publishes a bend goal on /hedra/goal_pose and
+watches /hedra/joint_states - the driver's reading of the mock board's encoders - until
+the actuators sit at the rest lengths the IK commanded; then SIGINT must stop it within a
+few seconds with exit code 0 and no child left running.
+"""
+
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+import hedra_bringup.graph  # noqa: E402,F401  (fails loudly when not built)
+from conftest import spin_until  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from hedra_msgs.msg import CableCommand  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE)
+
+
+def bringup_command():
+    """The installed console script when built, else the module."""
+    try:
+        from ament_index_python.packages import get_package_prefix
+        exe = os.path.join(get_package_prefix('hedra_bringup'), 'lib', 'hedra_bringup',
+                           'hedra-bringup')
+        if os.access(exe, os.X_OK):
+            return [exe]
+    except Exception:  # noqa: B902 - not installed: run from the source tree
+        pass
+    return [sys.executable, '-m', 'hedra_bringup.bringup']
+
+
+def read_until(proc, text, timeout):
+    """Return stdout up to a line containing ``text`` (AssertionError on timeout/exit)."""
+    deadline = time.monotonic() + timeout
+    seen = b''
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if ready:
+            chunk = os.read(proc.stdout.fileno(), 4096)
+            if not chunk:
+                break
+            seen += chunk
+            if text.encode() in seen:
+                return seen.decode(errors='replace')
+        elif proc.poll() is not None:
+            break
+    raise AssertionError(f'no {text!r} within {timeout} s; output:\n{seen.decode()[-3000:]}')
+
+
+def children(pid):
+    """Return the pids of a process's children (Linux /proc)."""
+    out = []
+    for task in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{task}/children', encoding='ascii') as stream:
+            out += [int(p) for p in stream.read().split()]
+    return out
+
+
+def running(pid):
+    """Tell whether a pid is a live (not zombie) process."""
+    try:
+        with open(f'/proc/{pid}/stat', encoding='ascii') as stream:
+            return stream.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+def bend_goal(bend_deg, direction_deg):
+    """Return a PoseStamped of a constant-curvature bend of the prototype."""
+    from hedra_ik.kinematics import matrix_to_quat, shape_configuration
+    from hedra_ik.model import RobotModel
+    config = shape_configuration(RobotModel.from_profile('prototype'),
+                                 math.radians(bend_deg), math.radians(direction_deg))
+    msg = PoseStamped()
+    msg.header.frame_id = 'hedra_base'
+    p, q = config.ee_position, matrix_to_quat(config.ee_rotation)
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
+    (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+     msg.pose.orientation.w) = (float(v) for v in q)
+    return msg
+
+
+def test_bringup_serves_a_goal_on_the_mock_board_and_stops_cleanly(ros, tmp_path):
+    context, executor = ros
+    proc = subprocess.Popen(
+        bringup_command() + ['--hardware', 'mock', '--profile', 'prototype', '--enable',
+                             '--log-dir', str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    node = None
+    try:
+        read_until(proc, 'hedra-bringup: running', 90.0)
+        kids = children(proc.pid)
+        assert kids, 'no board child process'
+        node = rclpy.create_node('test_bringup_mock', context=context)
+        executor.add_node(node)
+        joints, commands = [], []
+        node.create_subscription(JointState, '/hedra/joint_states', joints.append, 10)
+        node.create_subscription(CableCommand, '/hedra/cable_command', commands.append,
+                                 COMMAND_QOS)
+        goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', COMMAND_QOS)
+        assert spin_until(executor, lambda: joints and goal_pub.get_subscription_count(), 30)
+        start = dict(zip(joints[-1].name, joints[-1].position))
+        goal = bend_goal(30.0, 90.0)
+        state = {'next': 0.0}
+
+        def at_target():
+            now = time.monotonic()
+            if now >= state['next']:  # resend: robust to a goal lost during discovery
+                goal.header.stamp = node.get_clock().now().to_msg()
+                goal_pub.publish(goal)
+                state['next'] = now + 1.0
+            if not commands or not joints:
+                return False
+            cmd = commands[-1]
+            if cmd.status != CableCommand.OK:
+                return False
+            have = dict(zip(joints[-1].name, joints[-1].position))
+            return all(abs(have[n] - v) < 5e-4
+                       for n, v in zip(cmd.actuator_names, cmd.actuator_rest_lengths))
+
+        assert spin_until(executor, at_target, 30.0), (
+            commands[-1:], joints[-1:], proc.stdout and 'see output')
+        target = dict(zip(commands[-1].actuator_names, commands[-1].actuator_rest_lengths))
+        final = dict(zip(joints[-1].name, joints[-1].position))
+        assert abs(final['a1'] - start['a1']) > 4e-3  # the bend winds a1 in by ~5.5 mm
+        assert final['a1'] == pytest.approx(target['a1'], abs=5e-4)
+        assert final['a1'] < start['a1']
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        out = read_until(proc, 'hedra-bringup: stopped', 15.0)
+        code = proc.wait(timeout=15.0)
+        took = time.monotonic() - t0
+        assert code == 0, out
+        assert took < 10.0
+        time.sleep(0.5)
+        assert not [k for k in kids if running(k)], 'board child still running'
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_bringup_refuses_a_bad_profile_with_exit_code_2(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('ik_node:\n  ros__parameters: {profile: paper_sim}\n')
+    proc = subprocess.run(bringup_command() + ['--hardware', 'mock', '--profile', str(bad)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert 'driver_node' in proc.stderr
+
+
+def test_bringup_fails_with_exit_code_1_without_a_board(tmp_path):
+    proc = subprocess.run(
+        bringup_command() + ['--hardware', 'real', '--profile', 'prototype', '--port',
+                             str(tmp_path / 'no_such_port')],
+        capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'configure failed' in proc.stderr
