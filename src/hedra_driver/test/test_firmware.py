@@ -632,7 +632,10 @@ def test_overcurrent_when_back_driven(link, board):
     assert link.request(p.Enable(1)) == p.Ack(p.ENABLE)
     board.command('overload 0 1')
     st = link.wait_for(lambda s: s.motors[0].faults, timeout=1.5)
-    assert st.motors[0].faults == p.FAULT_OVERCURRENT and not st.motors[0].enabled, st
+    # Once the bridge is off nothing brakes the shaft: the load spins it beyond any speed the
+    # motor could reach, which may add ENCODER before this STATUS.
+    assert st.motors[0].faults & p.FAULT_OVERCURRENT and not st.motors[0].enabled, st
+    assert not st.motors[0].faults & ~(p.FAULT_OVERCURRENT | p.FAULT_ENCODER), st
     assert st.motors[0].position < -50  # pushed back against the loop
     board.command('overload 0 0')
     link.wait_for(lambda s: s.motors[0].velocity == 0, timeout=2.0)
