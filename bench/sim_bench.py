@@ -249,6 +249,20 @@ def closed_loop(timeout):
         ctx.try_shutdown()
 
 
+def check_tables():
+    """Print the settle-check tables."""
+    rows = check_table('paper_sim', PAPER_SHAPES)
+    print_table(rows, 'paper_sim: `hedra-sim check` on the IK solutions (document rest lengths '
+                'for every cable), tolerance 2 mm / 1°:')
+    print()
+    summary(rows)
+    rows = check_table('prototype', PROTO_SHAPES, as_built=True)
+    print_table(rows, 'prototype, `hedra-sim check --as-built` (passive cables at their '
+                'as-built rest lengths, only a0 a1 a2 follow the IK):')
+    print()
+    summary(rows)
+
+
 def rtf_table(args):
     """Print the real-time factor table."""
     print('\nReal-time factor (N = 6), simulated seconds per wall second:\n')
@@ -272,10 +286,15 @@ def main():
     ap.add_argument('--pty-seconds', type=float, default=5.0, help='wall s of the pty run')
     ap.add_argument('--closed-loop', action='store_true', help='also run the closed loop')
     ap.add_argument('--only-rtf', action='store_true', help='run only the real-time factors')
+    ap.add_argument('--only-checks', action='store_true', help='run only the check tables')
     ap.add_argument('--only-closed-loop', action='store_true', help='run only the closed loop')
     ap.add_argument('--closed-loop-timeout', type=float, default=30.0,
                     help='longest wait for one closed-loop goal, s')
     args = ap.parse_args()
+    if args.only_checks:
+        print(f'Machine: {machine()}')
+        check_tables()
+        return 0
     if args.only_rtf:
         print(f'Machine: {machine()}')
         rtf_table(args)
@@ -286,16 +305,7 @@ def main():
         return 0
     print(f'Machine: {machine()}')
     rtf_table(args)
-    rows = check_table('paper_sim', PAPER_SHAPES)
-    print_table(rows, 'paper_sim: `hedra-sim check` on the IK solutions (document rest lengths '
-                'for every cable), tolerance 2 mm / 1°:')
-    print()
-    summary(rows)
-    rows = check_table('prototype', PROTO_SHAPES, as_built=True)
-    print_table(rows, 'prototype, `hedra-sim check --as-built` (passive cables at their '
-                'as-built rest lengths, only a0 a1 a2 follow the IK):')
-    print()
-    summary(rows)
+    check_tables()
     if args.closed_loop:
         closed_loop(args.closed_loop_timeout)
     return 0

@@ -24,9 +24,10 @@ natural frequency.  :func:`estimate_timestep` linearises the taut network at a
 configuration, ``K_q = sum_i K_i J_i^T J_i`` over the tendons (J the tendon Jacobian), takes
 ``omega_max^2 = max eig(M^-1 K_q)`` with MuJoCo's mass matrix and returns
 ``dt = safety * 2 / omega_max`` (symplectic Euler is stable for ``omega dt < 2``; default
-safety 0.25).  Damping: every tendon gets ``c_i = 2 zeta sqrt(K_i m)`` with ``m`` the
-lightest free body's mass (``zeta`` = ``damping_ratio``, default 0.5); damping does not move
-the static equilibrium, it only makes the settle fast.
+safety 0.5, i.e. ``omega dt = 1``).  Damping: every tendon gets ``c_i = 2 zeta sqrt(K_i m)``
+with ``m`` the lightest free body's mass (``zeta`` = ``damping_ratio``, default 0.5), and
+:meth:`HedraSim.tune_body_damping` adds absolute body damping; damping does not move the
+static equilibrium, it only makes the settle fast.
 """
 
 import math
@@ -37,7 +38,7 @@ import numpy as np
 from hedra_ik.kinematics import matrix_to_quat, quat_to_matrix, shape_configuration
 
 DEFAULT_DAMPING_RATIO = 0.5
-DEFAULT_SAFETY = 0.25
+DEFAULT_SAFETY = 0.5
 MAX_TIMESTEP = 1e-3
 
 

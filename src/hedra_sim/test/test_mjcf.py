@@ -151,7 +151,7 @@ def test_rest_lengths_by_cable_and_actuator(proto_solver):
 def test_timestep_is_stable(sim):
     dt, omega = estimate_timestep(sim.model, sim.data)
     assert 0 < dt <= 1e-3
-    assert dt * omega <= 0.5 + 1e-12
+    assert dt * omega <= 1.0 + 1e-12  # half the explicit limit omega dt < 2
     # The stiffest cable on the lightest body bounds omega from below.
     stiff = max(c.stiffness for c in sim.robot.cables)
     assert omega >= math.sqrt(stiff / body_inertial(sim.robot, 1)[0])
