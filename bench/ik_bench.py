@@ -82,7 +82,7 @@ def run_baseline(n_bodies, goals, which):
     from scipy.optimize import minimize
     solver = IKSolver('paper_sim', {'n_bodies': n_bodies})
     model, statics = solver.model, solver.statics
-    times, worst = [], 0.0
+    times, worst, failed = [], 0.0, 0
     for pos, quat in goals:
         t0 = time.perf_counter()
         fit = kinematics.fit_pose(model, pos, quat)
@@ -98,16 +98,18 @@ def run_baseline(n_bodies, goals, which):
                            bounds=list(zip(lower, upper)),
                            constraints=[{'type': 'eq', 'fun': lambda x: a_eq @ x - b_eq,
                                          'jac': lambda x: a_eq}],
-                           options={'maxiter': 500, 'ftol': 1e-12})
+                           options={'maxiter': 1000, 'ftol': 1e-12})
             x = out.x if out.success else None
-        if x is None:
-            raise RuntimeError(f'N={n_bodies}: {which} failed')
+        if x is None:  # timed all the same; counted as a failure
+            failed += 1
+            times.append(time.perf_counter() - t0)
+            continue
         q = x * scale
         tensions = q * prob.lengths
         rest = prob.lengths - tensions / model.stiffness  # noqa: F841 (timed like ours)
         times.append(time.perf_counter() - t0)
         worst = max(worst, float(np.abs(prob.a_eq @ q - prob.b_eq).max()))
-    return np.array(times), worst
+    return np.array(times), worst, failed
 
 
 def machine_info():
@@ -153,9 +155,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     info = machine_info()
     info['load_start'] = info['load']
-    budgets = {'proxsuite': {6: 1000, 12: 1000, 24: 300, 48: 100},
-               'qpsolvers': {6: 1000, 12: 300, 24: 100, 48: 40},
-               'SLSQP': {6: 200, 12: 50, 24: 20, 48: 10}}
+    budgets = {'proxsuite': {6: 1000, 12: 500, 24: 150, 48: 60},
+               'qpsolvers': {6: 1000, 12: 200, 24: 60, 48: 30},
+               'SLSQP': {6: 200, 12: 30, 24: 10, 48: 5}}
     rows = []
     for n in args.sizes:
         from hedra_ik.model import RobotModel
@@ -165,10 +167,12 @@ def main(argv=None):
         t_px, res_px, _ = run_ours(n, subset(goals, budgets['proxsuite'].get(n, 100)),
                                    reuse_active_set=False)
         entry['proxsuite'] = (t_px, res_px, len(t_px))
+        entry['failed'] = {}
         for which in ('qpsolvers', 'SLSQP'):
             sub = subset(goals, min(args.goals, budgets[which].get(n, 10)))
-            t_b, res_b = run_baseline(n, sub, which)
+            t_b, res_b, failed = run_baseline(n, sub, which)
             entry[which] = (t_b, res_b, len(sub))
+            entry['failed'][which] = failed
         rows.append(entry)
         p50 = np.median(t_ours) * 1e3
         print(f'N={n:3d}: hedra_ik p50 {p50:.3f} ms p99 {np.percentile(t_ours, 99) * 1e3:.3f} ms '
@@ -210,7 +214,9 @@ def markdown(rows, info, command):
     for row in rows:
         for key in ('hedra_ik', 'proxsuite', 'qpsolvers', 'SLSQP'):
             t, res, count = row[key]
-            lines.append(f'| {row["N"]} | {key} | {count} | {np.median(t) * ms:.3f} | '
+            failed = row['failed'].get(key, 0)
+            note = f' ({failed} did not converge)' if failed else ''
+            lines.append(f'| {row["N"]} | {key} | {count}{note} | {np.median(t) * ms:.3f} | '
                          f'{np.percentile(t, 99) * ms:.3f} | {t.mean() * ms:.3f} | {res:.1e} |')
     lines += ['', '| N | hedra_ik paths (goals) | SLSQP / hedra_ik p50 | qpsolvers / hedra_ik '
               'p50 | proxsuite-every-goal / hedra_ik p50 | hedra_ik mean / mean at N=6 '

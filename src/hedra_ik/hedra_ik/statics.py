@@ -86,6 +86,11 @@ def _cross(a, b):
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
+def _csc_columns(mat):
+    """Return the column index of every stored entry of a CSC matrix."""
+    return np.repeat(np.arange(mat.shape[1]), np.diff(mat.indptr))
+
+
 class StaticsSolver:
     """Inverse statics of one model, with a persistent warm-started proxsuite QP."""
 
@@ -294,12 +299,15 @@ class StaticsSolver:
             rhs = prob.b_eq - prob.a_eq[:, fixed] @ q[fixed]
         try:
             if prob.a_sparse is not None:
-                mmat = (a_free @ sparse.diags(hinv) @ a_free.T).tocsc()
+                scaled = a_free.copy()
+                scaled.data *= hinv[_csc_columns(scaled)]
+                mmat = (scaled @ a_free.T).tocsc()
                 diag = mmat.diagonal()
                 if not np.all(diag > 0):
                     raise np.linalg.LinAlgError('singular normal matrix')
                 dsc = 1.0 / np.sqrt(diag)
-                lu = splu((sparse.diags(dsc) @ mmat @ sparse.diags(dsc)).tocsc())
+                mmat.data *= dsc[mmat.indices] * dsc[_csc_columns(mmat)]
+                lu = splu(mmat)
 
                 def solve(vec):
                     return dsc * lu.solve(dsc * vec)
