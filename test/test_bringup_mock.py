@@ -146,6 +146,7 @@ def test_bringup_serves_a_goal_on_the_mock_board_and_stops_cleanly(ros, tmp_path
         took = time.monotonic() - t0
         assert code == 0, out
         assert took < 10.0
+        assert 'could not send DISABLE' not in out, out  # DISABLE reached the board
         time.sleep(0.5)
         assert not [k for k in kids if running(k)], 'board child still running'
     finally:

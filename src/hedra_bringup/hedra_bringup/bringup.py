@@ -3,7 +3,7 @@
 
     hedra-bringup --hardware sim  --profile paper_sim --enable   # MuJoCo robot
     hedra-bringup --hardware mock --profile prototype            # hedra-mock-board
-    hedra-bringup --hardware real --profile prototype --port /dev/ttyACM0
+    hedra-bringup --hardware real --profile prototype --port /dev/ttyACM0 --home --enable
 
 Starts ik_node, driver_node (configured and activated) and gripper_node on one
 multi-threaded executor (:class:`hedra_bringup.graph.HedraGraph`), and the mock or simulated
@@ -35,8 +35,11 @@ def build_parser():
                          'MuJoCo robot (default)')
     ap.add_argument('--port', default=None, help='serial device (real hardware)')
     ap.add_argument('--baud', type=int, default=None, help='override the profile baud rate')
+    ap.add_argument('--home', action='store_true',
+                    help='zero the encoders (driver ~/home) once the driver is active: the '
+                         'robot must stand in its reference (upright) configuration')
     ap.add_argument('--enable', action='store_true',
-                    help='enable the motors once the driver is active')
+                    help='enable the motors once the driver is active (after --home)')
     ap.add_argument('--log-dir', default=None, help='directory for the board log')
     return ap
 
@@ -52,14 +55,22 @@ def main(argv=None):
         from hedra_bringup.graph import GraphError, HedraGraph
         try:
             graph = HedraGraph(args.profile, args.hardware, port=args.port, baud=args.baud,
-                               enable=args.enable, log_dir=args.log_dir)
+                               enable=False, log_dir=args.log_dir)
         except ProfileError as exc:
             print(f'hedra-bringup: invalid profile: {exc}', file=sys.stderr)
             return EXIT_USAGE
         try:
             graph.start()
+            for wanted, step in ((args.home, graph.home),
+                                 (args.enable, lambda: graph.set_enabled(True))):
+                if wanted:
+                    ok, message = step()
+                    if not ok:
+                        raise GraphError(message)
+                    print(f'hedra-bringup: {message}', flush=True)
         except (GraphError, RuntimeError, OSError) as exc:
             print(f'hedra-bringup: could not start: {exc}', file=sys.stderr)
+            graph.stop()
             return EXIT_FAILURE
         print(f'hedra-bringup: running profile {graph.profile_name} on {args.hardware} '
               f'board {graph.port} (motors {"enabled" if args.enable else "disabled"}); '

@@ -117,6 +117,11 @@ class Planner(Node):
          msg.pose.orientation.w) = (float(v) for v in quat)
         self.goal_pub.publish(msg)
 
+    def destroy_node(self):
+        """Destroy the action client, then the node."""
+        self.grasp.destroy()
+        super().destroy_node()
+
 
 def _wait_future(future, timeout):
     done = threading.Event()
@@ -237,12 +242,13 @@ class Demo:
             'time_s': time.monotonic() - start, 'shapes': sub,
             'wound_in': self.wound_in_most(), 'kind': 'pose',
         }
-        self.capture(name, label, result)
+        self.capture(name, label, result, t_phase)
         return result
 
     def grasp_phase(self, name, label, position, max_effort, expect):
         """Send one Grasp goal; judge it by ``expect`` ('stalled' or 'reached')."""
-        self.marks.append((self.rec.now(), name))
+        t_phase = self.rec.now()
+        self.marks.append((t_phase, name))
         start = time.monotonic()
         result_msg, message = None, ''
         if not self.planner.grasp.wait_for_server(timeout_sec=10.0):
@@ -274,7 +280,7 @@ class Demo:
             'max_tension': max((v for k, v in self.measured_tensions().items()
                                 if k != 'gripper'), default=math.nan),
         }
-        self.capture(name, label, result, aperture=aperture, ball=expect == 'stalled')
+        self.capture(name, label, result, t_phase, aperture=aperture, ball=expect == 'stalled')
         return result
 
     # ------------------------------------------------------------------ output
@@ -292,7 +298,7 @@ class Demo:
         values = dict(item.split('=') for item in tensions.split()[1:])
         return xyz, {k: float(v) for k, v in values.items()}
 
-    def capture(self, name, label, result, aperture=None, ball=False):
+    def capture(self, name, label, result, t_phase, aperture=None, ball=False):
         """Keep the simulation's configuration at the end of a phase (drawn later)."""
         truth = self.ground_truth()
         if truth is None:
@@ -309,20 +315,21 @@ class Demo:
             gripper = {'ee': pos, 'axis': rot[:, 2], 'aperture': aperture,
                        'object_radius': BALL_RADIUS if ball else 0.0}
         if result['kind'] == 'pose':
-            text = (f'{label}\nerror {result["error_m"] * 1e3:.1f} mm, '
+            text = (f'{label}: error {result["error_m"] * 1e3:.1f} mm, '
                     f'{math.degrees(result["error_rad"]):.2f} deg')
         else:
-            text = f'{label}\naperture {aperture * 1e3:.1f} mm'
+            text = f'{label}: aperture {aperture * 1e3:.1f} mm'
+        trail = [_pose_of(m)[0] for _, m in self.rec.since('/hedra/sim/ee_pose', t_phase)]
         index = len(self.results) + 1
         self.pictures.append((os.path.join(self.out, f'phase_{index}_{name}.png'), nodes,
-                              values, f'HEDRA paper_sim, MuJoCo ground truth: {text}',
-                              gripper, result.get('goal')))
+                              values, f'HEDRA paper_sim, simulation ground truth\n{text}',
+                              gripper, result.get('goal'), trail))
 
     def render(self):
         """Draw the captured configurations (after the run: rendering is CPU-heavy)."""
-        for path, nodes, values, title, gripper, goal in self.pictures:
+        for path, nodes, values, title, gripper, goal, trail in self.pictures:
             plots.configuration_png(path, nodes, self.model.cable_nodes, values, title,
-                                    gripper=gripper, goal=goal)
+                                    gripper=gripper, goal=goal, trail=trail)
         return [p[0] for p in self.pictures]
 
     def line(self, index, total, r):

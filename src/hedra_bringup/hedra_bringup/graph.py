@@ -24,7 +24,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from hedra_bringup.boards import BoardProcess
 from hedra_bringup.config import (driver_calibration, HARDWARE, load_parameters,
@@ -152,28 +152,40 @@ class HedraGraph:
             if not self._stopped:
                 raise
 
-    def set_enabled(self, on, timeout=10.0):
-        """Call ``/driver_node/enable``; return (success, message)."""
-        node = rclpy.create_node('hedra_bringup_enable', context=self.context)
+    def call(self, service, request, kind, timeout=10.0):
+        """Call a service of the graph from a short-lived node; return the reply or None."""
+        node = rclpy.create_node('hedra_bringup_client', context=self.context)
+        local = rclpy.executors.SingleThreadedExecutor(context=self.context)
         try:
-            client = node.create_client(SetBool, '/driver_node/enable')
+            client = node.create_client(kind, service)
             if not client.wait_for_service(timeout_sec=timeout):
-                return False, '/driver_node/enable did not appear'
+                return None
             done = threading.Event()
-            future = client.call_async(SetBool.Request(data=bool(on)))
+            future = client.call_async(request)
             future.add_done_callback(lambda _: done.set())
-            local = rclpy.executors.SingleThreadedExecutor(context=self.context)
             local.add_node(node)
             deadline = time.monotonic() + timeout
             while not done.is_set() and time.monotonic() < deadline:
                 local.spin_once(timeout_sec=0.05)
-            local.shutdown()
-            reply = future.result() if future.done() else None
-            if reply is None:
-                return False, 'no reply from /driver_node/enable'
-            return bool(reply.success), reply.message
+            return future.result() if future.done() else None
         finally:
+            local.shutdown()
             node.destroy_node()
+
+    def set_enabled(self, on, timeout=10.0):
+        """Call ``/driver_node/enable``; return (success, message)."""
+        reply = self.call('/driver_node/enable', SetBool.Request(data=bool(on)), SetBool,
+                          timeout)
+        if reply is None:
+            return False, 'no reply from /driver_node/enable'
+        return bool(reply.success), reply.message
+
+    def home(self, timeout=10.0):
+        """Call ``/driver_node/home`` (motors must be disabled); return (success, message)."""
+        reply = self.call('/driver_node/home', Trigger.Request(), Trigger, timeout)
+        if reply is None:
+            return False, 'no reply from /driver_node/home'
+        return bool(reply.success), reply.message
 
     # ------------------------------------------------------------------ running
 
@@ -194,6 +206,12 @@ class HedraGraph:
         self._stopped = True
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=2.0)
+            # rclpy 7.1's Executor.shutdown() returns without waiting for the callbacks in
+            # flight (its wait is skipped once _is_shutdown is set): wait for them here, so
+            # that no driver cycle is using the port while the shutdown transition runs.
+            tracker = getattr(self.executor, '_work_tracker', None)
+            if tracker is not None:
+                tracker.wait(3.0)
         if self._spin_thread is not None:
             self._spin_thread.join(timeout=5.0)
         driver = self.nodes.get('driver_node')

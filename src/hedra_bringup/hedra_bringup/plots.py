@@ -36,7 +36,7 @@ def nodes_from_bar_points(points, n_bodies):
 
 
 def configuration_png(path, nodes, cable_nodes, tensions, title, tension_scale=None,
-                      gripper=None, goal=None):
+                      gripper=None, goal=None, trail=None):
     """
     Draw one configuration.
 
@@ -47,6 +47,7 @@ def configuration_png(path, nodes, cable_nodes, tensions, title, tension_scale=N
     :param gripper: optional dict ``ee`` (3,), ``axis`` (3,), ``aperture`` m,
         ``object_radius`` m (0: none)
     :param goal: optional goal end-effector position (3,), drawn as a green cross
+    :param trail: optional (T, 3) end-effector path, drawn as a thin green line
     """
     nodes = np.asarray(nodes, dtype=float)
     tensions = np.asarray(tensions, dtype=float)
@@ -67,6 +68,9 @@ def configuration_png(path, nodes, cable_nodes, tensions, title, tension_scale=N
             ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color='#c0141c', linewidth=2.2)
     if gripper is not None:
         _draw_gripper(ax, gripper)
+    if trail is not None and len(trail) > 1:
+        trail = np.asarray(trail, dtype=float)
+        ax.plot(trail[:, 0], trail[:, 1], trail[:, 2], color='#1a9a2a', linewidth=0.8)
     if goal is not None:
         ax.scatter([goal[0]], [goal[1]], [goal[2]], color='#1a9a2a', marker='x', s=60,
                    label='goal')
