@@ -7,7 +7,9 @@ driver_node, gripper_node) on the MuJoCo robot of hedra_sim behind the serial pr
 as a planner would, sends end-effector goals on ``/hedra/goal_pose`` and grasp goals on
 ``/hedra/gripper/grasp``.  Each phase is judged on the simulation's ground truth
 (``/hedra/sim/ee_pose``): within 5 mm and 2 degrees of the goal, held for ``hold`` s (the
-closed-loop tolerance of hedra_sim's issue).  Output: one line per phase and, in ``out/``,
+closed-loop tolerance of hedra_sim's issue); the grasp must end stalled on the ball with
+the jaws at most 8 mm into its 30 mm radius (hedra_gripper's own test), the release must
+reach its open goal with the jaws clear of the ball.  Output: one line per phase and, in ``out/``,
 a PNG of every phase's configuration (bars red, cables blue, darker = more tension, from
 the simulation's node positions and the driver's current-based tensions), the
 end-effector trajectory against the goals, actuator rest lengths and tensions over time,
@@ -268,8 +270,8 @@ class Demo:
             aperture, effort = result_msg.position, result_msg.effort
             if expect == 'stalled':  # on the ball: stalled, jaws at (into) its surface
                 ok = result_msg.stalled and BALL_RADIUS - 8e-3 < aperture < BALL_RADIUS
-            else:
-                ok = result_msg.reached_goal and abs(aperture - position) <= 2e-3
+            else:  # released: the gripper reached its open goal, the jaws clear the ball
+                ok = result_msg.reached_goal and aperture > BALL_RADIUS + 5e-3
         last = self.rec.last('/hedra/sim/ee_pose')
         result = {
             'phase': name, 'label': label, 'ok': ok, 'aperture': aperture, 'effort': effort,
