@@ -9,10 +9,11 @@ as a planner would, sends end-effector goals on ``/hedra/goal_pose`` and grasp g
 (``/hedra/sim/ee_pose``): within 5 mm and 2 degrees of the goal, held for ``hold`` s (the
 closed-loop tolerance of hedra_sim's issue); the grasp must end stalled on the ball with
 the jaws at most 8 mm into its 30 mm radius (hedra_gripper's own test), the release must
-reach its open goal with the jaws clear of the ball.  Output: one line per phase and, in ``out/``,
-a PNG of every phase's configuration (bars red, cables blue, darker = more tension, from
-the simulation's node positions and the driver's current-based tensions), the
-end-effector trajectory against the goals, actuator rest lengths and tensions over time,
+reach its open goal with the jaws clear of the ball.  Output: one line per phase (max
+tension: the simulation's, the IK's plan, and the driver's estimate from motor current)
+and, in ``out/``, a PNG of every phase's configuration (bars red, cables blue, darker =
+more tension; node positions and cable tensions of the simulation), the end-effector
+trajectory against the goals, actuator rest lengths and tensions (from current) over time,
 ``log.csv`` (every message published in the graph) and ``phases.csv``.  Exit 0 when every
 phase meets its tolerance, 1 when one does not, 2 when the graph cannot start.
 
