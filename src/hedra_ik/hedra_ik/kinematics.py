@@ -221,6 +221,26 @@ def _limit_quat(model, quat):
     return quat, reasons
 
 
+def snap_straight(model, quat):
+    """
+    Return the joint rotation with a negligible bend removed (twist kept).
+
+    A bend so small that dropping it moves the end-effector by less than a tenth of the
+    position and orientation tolerances is set to exactly 0: shapes a hair away from the
+    straight one make the statics QP degenerate (all rim cables at q_min with more active
+    bounds than degrees of freedom), which proxsuite cannot solve to 1e-9 N.
+    """
+    n_j = model.n_bodies - 1
+    bend, _, twist = decompose_quat(quat)
+    reach = n_j * model.spacing + model.h
+    total = bend * n_j
+    tol = model.tolerances
+    if 0.0 < total and total * reach <= 0.1 * tol['position'] \
+            and total <= 0.1 * tol['orientation']:
+        return joint_quat(0.0, 0.0, twist * n_j, n_j)
+    return quat
+
+
 def _fit_contraction(model, a, b, goal):
     """Best (1 - c) for ``goal`` within the contraction limits; returns (c, reason)."""
     u = float(a @ (goal - b)) / float(a @ a)
@@ -254,6 +274,7 @@ def fit_pose(model, position, goal):
     sh = math.sin(half)
     quat = (axis[0] * sh, axis[1] * sh, axis[2] * sh, math.cos(half))
     quat, reasons = _limit_quat(model, quat)
+    quat = snap_straight(model, quat)
     a, b, powers = _position_terms(model, quat)
     position = np.asarray(position, dtype=float)
     c, reason = _fit_contraction(model, a, b, position)
@@ -323,6 +344,9 @@ def fit_position(model, position):
         if best is None or err < best[0] - 1e-15:
             best = (err, rot, c, reason)
     err, rot, c, reason = best
+    rot = snap_straight(model, rot)
+    a, b, _ = _position_terms(model, rot)
+    c, reason = _fit_contraction(model, a, b, np.asarray(position, dtype=float))
     config = configuration(model, rot, c)
     err = float(np.linalg.norm(config.ee_position - position))
     reasons = [reason] if reason else []

@@ -281,9 +281,12 @@ class IKSolver:
             reasons.append(f'contraction {contraction:g} outside '
                            f'[{lim["min_contraction"]:g}, {lim["max_contraction"]:g}]')
         wanted = kinematics.shape_configuration(self.model, bend, direction, twist, contraction)
-        config = kinematics.shape_configuration(
-            self.model, min(bend, lim['max_bend']), direction,
-            max(-lim['max_twist'], min(twist, lim['max_twist'])),
+        n_j = self.model.n_bodies - 1
+        joint = kinematics.snap_straight(self.model, kinematics.joint_quat(
+            min(bend, lim['max_bend']), direction,
+            max(-lim['max_twist'], min(twist, lim['max_twist'])), n_j))
+        config = kinematics.configuration(
+            self.model, joint,
             min(max(contraction, lim['min_contraction']), lim['max_contraction']))
         pos_err = float(np.linalg.norm(config.ee_position - wanted.ee_position))
         ori_err = kinematics.rotation_angle(config.ee_rotation.T @ wanted.ee_rotation)

@@ -447,12 +447,32 @@ class StaticsSolver:
             if repaired is not None:
                 repaired.extra.update(method='proxsuite+active-set')
                 return repaired
+        if result.code == 'SOLVER_ERROR' and result.q is not None:
+            # near-degenerate shapes: a cold start, then a tighter tolerance
+            for tight in (False, True):
+                retry = self._solve_tight(config, prob, tight)
+                if retry.ok:
+                    result = retry
+                    break
         if result.code == 'INFEASIBLE' and was_warm and result.extra.get('qp_ran'):
             self._warm = False  # a warm start can stall: confirm from a cold start
             result = self._solve_proxsuite(config, prob)
             result.extra['cold_retry'] = True
         if result.ok:
             self._active = self._active_masks(prob, result.q)
+        return result
+
+    def _solve_tight(self, config, prob, tight=True):
+        """Re-solve from a cold start, optionally with a 100x tighter tolerance."""
+        saved = self.eps_abs
+        self._warm = False
+        if tight:
+            self._qp.settings.eps_abs = saved / 100.0
+        try:
+            result = self._solve_proxsuite(config, prob)
+        finally:
+            self._qp.settings.eps_abs = saved
+        result.extra['retry'] = 'tight' if tight else 'cold'
         return result
 
     def _solve_proxsuite(self, config, prob):
@@ -483,10 +503,30 @@ class StaticsSolver:
             if np.all(polished >= prob.lower - 1e-9) and np.all(polished <= prob.upper + 1e-9):
                 better = self._finish(config, prob, np.clip(polished, prob.lower, prob.upper),
                                       res.info.iter)
-                if better.residual <= max(result.residual, 0.1 * model.tolerances['residual']):
+                if better.extra['quality'] <= max(result.extra['quality'],
+                                                  0.1 * model.tolerances['residual']):
                     better.extra.update(ran, polished=True)
                     result = better
+        if not result.ok:
+            # degenerate active sets (near-symmetric shapes): project onto the equalities
+            # with a minimum-norm correction of the cables strictly inside their bounds
+            projected = self._finish(config, prob, self._project(prob, result.q),
+                                     res.info.iter)
+            if projected.extra['quality'] < result.extra['quality']:
+                projected.extra.update(ran, projected=True)
+                result = projected
         return result
+
+    def _project(self, prob, q):
+        """Return ``q`` corrected by a minimum-norm step onto ``A q = b`` (free cables)."""
+        q = q.copy()
+        inside = ((q > prob.lower + 1e-7 * np.maximum(1.0, prob.lower))
+                  & (q < prob.upper - 1e-7 * np.maximum(1.0, np.abs(prob.upper))))
+        a_free = prob.a_eq[:, inside]
+        for _ in range(2):
+            step = np.linalg.lstsq(a_free, prob.b_eq - prob.a_eq @ q, rcond=None)[0]
+            q[inside] += step
+        return np.clip(q, prob.lower, prob.upper)
 
     def _finish(self, config, prob, q, iterations):
         model = self.model
@@ -498,11 +538,17 @@ class StaticsSolver:
         act_l0 = self.route_matrix @ lengths - act_t / self.act_k
         result = StaticsResult(True, 'OK', '', q, lengths, tensions, rest, act_t, act_l0,
                                bar_q, residual, iterations)
-        if residual > model.tolerances['residual']:
+        spread = 0.0  # equal tension along every clustered route, N
+        if len(self.pairs):
+            spread = float(np.abs(tensions[self.pairs[:, 0]] - tensions[self.pairs[:, 1]]).max())
+        result.extra['cluster_residual'] = spread
+        result.extra['quality'] = max(residual, spread)
+        tol = model.tolerances['residual']
+        if residual > tol or spread > tol:
             result.ok = False
             result.code = 'SOLVER_ERROR'
-            result.message = (f'equilibrium residual {residual:.3g} N above the tolerance '
-                              f'{model.tolerances["residual"]:g} N')
+            result.message = (f'equilibrium residual {residual:.3g} N / clustered tension '
+                              f'mismatch {spread:.3g} N above the tolerance {tol:g} N')
         return result
 
 
