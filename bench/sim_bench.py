@@ -91,7 +91,7 @@ def rtf_physics(profile, seconds):
     return simulated / wall, simulated / cpu, world.sim.timestep
 
 
-def rtf_capacity(profile, seconds, loop_hz=500):
+def rtf_capacity(profile, seconds, loop_hz=250):
     """Return (per wall s, per CPU s): BoardLogic + plants + physics, no I/O, sim clock."""
     world = SimRobot(profile)
     logic = BoardLogic(world.plants, loop_hz=loop_hz, tick_hook=world.tick, now=0.0)
@@ -267,7 +267,7 @@ def rtf_table(args):
     """Print the real-time factor table."""
     print('\nReal-time factor (N = 6), simulated seconds per wall second:\n')
     print('| profile | motors | time step | physics only: per wall s / per CPU s | '
-          'capacity (BoardLogic + motors + physics, 500 Hz loop): per wall s / per CPU s '
+          'capacity (BoardLogic + motors + physics, 250 Hz loop): per wall s / per CPU s '
           '| achieved by `hedra-sim-board` (own process, 1 Mbaud, STATUS polled at 50 Hz) |')
     print('|---|---|---|---|---|---|')
     for profile in ('paper_sim', 'prototype'):

@@ -86,7 +86,7 @@ def shape_goal(profile, bend_deg, direction_deg, twist_deg=0.0, contraction=0.0)
     return config.ee_position, matrix_to_quat(config.ee_rotation)
 
 
-def start_processes(workdir, profile, driver_params=DRIVER_PARAMS):
+def start_processes(workdir, profile, driver_params=DRIVER_PARAMS, board_args=()):
     """
     Start hedra-sim-board (``--ros``), driver_node and ik_node; return their Popen objects.
 
@@ -99,7 +99,8 @@ def start_processes(workdir, profile, driver_params=DRIVER_PARAMS):
     board_log = open(workdir / 'board.log', 'w+b')
     board = subprocess.Popen(
         [sys.executable, '-m', 'hedra_sim.sim_board', '--profile', profile, '--baud',
-         str(BAUD), '--link', link, '--write-calibration', calibration, '--ros'],
+         str(BAUD), '--link', link, '--write-calibration', calibration, '--ros']
+        + list(board_args),
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=board_log, env=_env(),
         start_new_session=True)
     board_log.close()

@@ -306,7 +306,7 @@ class LaggingClock:
         return now
 
 
-def make_board(world, baud=1000000, link=None, loop_hz=500, max_lag=0.02, on_pty=None):
+def make_board(world, baud=1000000, link=None, loop_hz=250, max_lag=0.02, on_pty=None):
     """
     Return the driver's :class:`MockBoard` over ``world``'s plants (not started).
 
@@ -334,7 +334,9 @@ def build_parser():
                     help='write the calibration in use to FILE (give it to driver_node)')
     ap.add_argument('--baud', type=int, default=1000000, help='pacing rate, bit/s')
     ap.add_argument('--link', help='keep this symlink pointing at the pty')
-    ap.add_argument('--loop-hz', type=int, default=500, help='board loop (physics) rate')
+    ap.add_argument('--loop-hz', type=int, default=250,
+                    help='board loop (physics) rate, Hz (250: replies within the driver\'s '
+                    '40 ms reply timeout on a loaded 2-core machine with 45 motors)')
     ap.add_argument('--max-lag', type=float, default=0.02,
                     help='longest the physics may fall behind the wall clock before time '
                     'is given up (real-time factor < 1), s')
