@@ -14,7 +14,8 @@
 #   direction             +1 if positive counts wind (shorten) the cable, else -1  PLACEHOLDER
 #   zero_offset           counts, board reading in the reference configuration (0 after ~/home)
 #   rest_length_at_zero   m, the actuator's rest length in the reference configuration
-#                         (the IK's reference solution; clustered L0 of the route) PLACEHOLDER
+#                         (the IK's reference solution; clustered L0 of the route: 0.2856 m
+#                         for a0..a2 from hedra_ik's prototype profile, upright)   PLACEHOLDER
 #   min_rest_length, max_rest_length   m, travel limits (or give min_counts / max_counts)
 #   max_cable_speed       m/s, rest-length rate limit the driver applies           PLACEHOLDER
 #   tension_per_amp       N/A, effort estimate: tension = (|I| - free_current) * tension_per_amp
@@ -33,7 +34,7 @@ actuators:
     counting_mode: x1
     direction: 1
     zero_offset: 0
-    rest_length_at_zero: 0.30
+    rest_length_at_zero: 0.2856
     min_rest_length: 0.22
     max_rest_length: 0.34
     max_cable_speed: 0.03
@@ -48,7 +49,7 @@ actuators:
     counting_mode: x1
     direction: 1
     zero_offset: 0
-    rest_length_at_zero: 0.30
+    rest_length_at_zero: 0.2856
     min_rest_length: 0.22
     max_rest_length: 0.34
     max_cable_speed: 0.03
@@ -63,7 +64,7 @@ actuators:
     counting_mode: x1
     direction: 1
     zero_offset: 0
-    rest_length_at_zero: 0.30
+    rest_length_at_zero: 0.2856
     min_rest_length: 0.22
     max_rest_length: 0.34
     max_cable_speed: 0.03

@@ -285,12 +285,9 @@ class DriverNode(LifecycleNode):
     # ------------------------------------------------------------------ the cycle
 
     def _cycle(self) -> None:
-        """One board exchange: reconnect, or stream targets / poll status."""
+        """Timer: reconnect, or one board exchange unless a command just caused one."""
         if self.link is None:
             return
-        now = self._now()
-        dt = 0.0 if self._last_cycle is None else min(0.1, max(0.0, now - self._last_cycle))
-        self._last_cycle = now
         if not self.link.connected:
             if self.link.poll():
                 if self._after_handshake():
@@ -298,6 +295,23 @@ class DriverNode(LifecycleNode):
                         f'reconnected to {self.link.port} (reconnect {self.link.reconnects}); '
                         'motors disabled until ~/enable and a new command')
             return
+        if self._last_cycle is not None and \
+                self._now() - self._last_cycle < 0.5 / self.param('cycle_rate'):
+            return  # a command was sent moments ago: keep the link at about cycle_rate
+        self._exchange()
+
+    def _send_now(self) -> None:
+        """After an accepted command: send it at once unless the link was just used."""
+        if self.link is not None and self.link.connected and (
+                self._last_cycle is None or
+                self._now() - self._last_cycle >= 0.5 / self.param('cycle_rate')):
+            self._exchange()
+
+    def _exchange(self) -> None:
+        """One request/reply: SET_TARGETS while moving, else GET_STATUS."""
+        now = self._now()
+        dt = 0.0 if self._last_cycle is None else min(0.1, max(0.0, now - self._last_cycle))
+        self._last_cycle = now
         try:
             if not self.safety.motors_on and self._board_has_enabled_motor():
                 self.link.request(p.Disable((1 << self.link.hello.motor_count) - 1))
@@ -457,6 +471,7 @@ class DriverNode(LifecycleNode):
             act = by_name[name]
             self._set_goal(act, act.length_to_counts(length), what)
         self.safety.command()
+        self._send_now()
 
     def _on_actuator_command(self, msg: ActuatorCommand) -> None:
         what = 'actuator command'
@@ -506,6 +521,7 @@ class DriverNode(LifecycleNode):
                 self.current_limits.pop(act.motor, None)
             self._set_goal(act, counts, what)
         self.safety.command()
+        self._send_now()
 
     def _on_estop(self, msg: Bool) -> None:
         before = self.safety.state

@@ -262,7 +262,12 @@ class SerialLink:
             if remaining <= 0:
                 return None
             try:
-                ser.timeout = remaining
+                # Changing pyserial's timeout reconfigures the port (tcsetattr): only
+                # shorten it near the deadline.
+                if ser.timeout is None or remaining < ser.timeout - 0.001:
+                    ser.timeout = remaining
+                elif ser.timeout < self.timeout * 0.5 and remaining > self.timeout * 0.9:
+                    ser.timeout = self.timeout
                 data = ser.read(max(1, ser.in_waiting))
             except (serial.SerialException, OSError, TypeError) as exc:
                 raise LinkLost(f'read failed: {exc}') from exc

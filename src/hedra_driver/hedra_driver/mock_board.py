@@ -243,8 +243,8 @@ class MockBoard:
 
     # ------------------------------------------------------------------ serving
 
-    def _queue_tx(self, data: bytes) -> None:
-        now = self.clock()
+    def _queue_tx(self, data: bytes, at: Optional[float] = None) -> None:
+        now = self.clock() if at is None else max(at, self.clock())
         start = max(now + self.reply_delay, self._tx_line)
         self._tx_line = start + len(data) * self.byte_time
         self._tx_queue.append((self._tx_line, data))
@@ -308,19 +308,25 @@ class MockBoard:
             return  # EIO while nobody has the slave open: nothing to read
         if not data or now < self._silent_until:
             return
+        # The bytes finish arriving (at the baud rate) at _rx_line.  Frames are decoded now
+        # but take effect, and are answered, as of that time: one wakeup less per cycle.
         self._rx_line = max(self._rx_line, now) + len(data) * self.byte_time
         self._rx_queue.append((self._rx_line, self._mangle(data)))
+        self._feed_chunks()
 
-    def _feed(self, now: float) -> None:
-        if self._parser.pending and now - self._last_byte > 0.05:
-            self._handle_frames(self._parser.expire(), now)
-        while self._rx_queue and self._rx_queue[0][0] <= now:
+    def _feed_chunks(self) -> None:
+        while self._rx_queue:
             arrived, data = self._rx_queue.pop(0)
             self._last_byte = arrived
             errors = self._parser.errors
             frames = self._parser.feed(data)
             self.logic.count_rx_error(self._parser.errors - errors)
             self._handle_frames(frames, arrived)
+
+    def _feed(self, now: float) -> None:
+        if self._parser.pending and now - self._last_byte > 0.05:
+            self._handle_frames(self._parser.expire(), now)
+        self._feed_chunks()
 
     def _handle_frames(self, frames: List[p.Frame], now: float) -> None:
         for frame in frames:
@@ -329,7 +335,7 @@ class MockBoard:
                 self.requests.append(frame)
             reply = self.logic.handle(frame, now)
             if self.clock() >= self._silent_until:
-                self._queue_tx(reply)
+                self._queue_tx(reply, at=now)
 
     def _write(self, now: float) -> None:
         while self._tx_queue and self._tx_queue[0][0] <= now:

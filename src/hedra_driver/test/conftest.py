@@ -13,6 +13,7 @@ Fault injection (``driver-fault 0`` ...) is sent as lines on the board's stdin; 
 does not answer ``OK ...`` to such a line within a few seconds makes those tests skip.
 """
 
+import gc
 import os
 import queue
 import shlex
@@ -26,6 +27,10 @@ import pytest
 import serial
 
 DEFAULT_BOARD_CMD = [sys.executable, '-m', 'hedra_driver.mock_board', '--baud', '115200']
+
+# The node tests leave rclpy objects behind in this process's heap; a process forked later
+# (flake8's worker pool in test_flake8) must not garbage-collect them, or it crashes.
+os.register_at_fork(after_in_child=gc.disable)
 
 
 def board_command():

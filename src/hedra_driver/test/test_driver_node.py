@@ -22,9 +22,11 @@ def rig(tmp_path):
 
 
 def at(rig, lengths, tol=3):
-    pos = rig.positions()
-    return all(abs(pos[rig.node.calibration.by_name()[n].motor] - rig.counts(n, v)) <= tol
-               for n, v in lengths.items())
+    """Check the named motors are within ``tol`` counts of the lengths, and at rest."""
+    motors = rig.board.status().motors
+    by_name = rig.node.calibration.by_name()
+    return all(abs(motors[by_name[n].motor].position - rig.counts(n, v)) <= tol and
+               abs(motors[by_name[n].motor].velocity) < 30 for n, v in lengths.items())
 
 
 def enable_and_move(rig, lengths=GOAL):

@@ -27,21 +27,23 @@ def test_shipped_calibration_loads():
 
 def test_formula_by_hand(doc):
     a0 = parse_calibration(doc).by_name()['a0']
+    ref = doc['actuators']['a0']['rest_length_at_zero']
     # 156 * 20 * 1 counts per pulley turn, 2 pi 6 mm of cable per turn
     per_m = 156 * 20 / (2 * math.pi * 0.006)
     assert a0.counts_per_metre == pytest.approx(per_m)
-    assert a0.length_to_counts(0.30) == 0
+    assert a0.length_to_counts(ref) == 0
     # winding 1 cm shortens the rest length and counts up (direction +1)
-    assert a0.length_to_counts(0.29) == round(0.01 * per_m)
-    assert a0.counts_to_length(round(0.01 * per_m)) == pytest.approx(0.29, abs=1e-5)
+    assert a0.length_to_counts(ref - 0.01) == round(0.01 * per_m)
+    assert a0.counts_to_length(round(0.01 * per_m)) == pytest.approx(ref - 0.01, abs=1e-5)
 
 
 def test_direction_offset_and_mode(doc):
     d = copy.deepcopy(doc)
     d['actuators']['a0'].update(direction=-1, zero_offset=1000, counting_mode='x4')
     a0 = parse_calibration(d).by_name()['a0']
+    ref = d['actuators']['a0']['rest_length_at_zero']
     per_m = 156 * 20 * 4 / (2 * math.pi * 0.006)
-    assert a0.length_to_counts(0.29) == 1000 - round(0.01 * per_m)
+    assert a0.length_to_counts(ref - 0.01) == 1000 - round(0.01 * per_m)
     lo, hi = a0.count_limits
     assert lo == math.ceil(a0.length_to_counts_float(0.22) - 1e-9)
     assert hi == math.floor(a0.length_to_counts_float(0.34) + 1e-9)
