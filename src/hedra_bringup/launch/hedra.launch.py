@@ -6,8 +6,9 @@ Launch the HEDRA graph on a system ROS 2 Jazzy install (``ros2 launch hedra_brin
     ros2 launch hedra_bringup hedra.launch.py hardware:=sim profile:=paper_sim
 
 Arguments (all have defaults): ``profile`` (paper_sim | prototype: config/<profile>.yaml),
-``hardware`` (real | mock | sim), ``port`` (the board's device; for mock/sim the symlink
-the stand-in board keeps pointing at its pty), ``baud`` (empty: the profile's), ``enable``
+``hardware`` (real | mock | sim), ``port`` (the board's device, empty: the profile's; for
+mock/sim the symlink the stand-in board keeps pointing at its pty, default
+/tmp/hedra_board), ``baud`` (empty: the profile's), ``enable``
 (true: call /driver_node/enable once the driver is active; default false).
 
 Starts ik_node, driver_node (a lifecycle node: configured once the board is there, then
@@ -34,7 +35,8 @@ import yaml
 ARGUMENTS = (
     ('profile', 'paper_sim', 'bringup profile: paper_sim or prototype (config/<profile>.yaml)'),
     ('hardware', 'sim', 'real (the board on port), mock (hedra-mock-board) or sim (MuJoCo)'),
-    ('port', '/tmp/hedra_board', 'serial device; mock/sim: the symlink to the board pty'),
+    ('port', '', 'serial device (empty: the profile port for real, /tmp/hedra_board for '
+             'mock/sim: the symlink the stand-in board keeps pointing at its pty)'),
     ('baud', '', 'baud rate (empty: the profile driver_node baud)'),
     ('enable', 'false', 'true: enable the motors once the driver is active'),
 )
@@ -62,6 +64,7 @@ def _graph(context):
     driver_params = sections['driver_node']['ros__parameters']
     ik_profile = sections['ik_node']['ros__parameters']['profile']
     baud = LaunchConfiguration('baud').perform(context) or str(driver_params['baud'])
+    port = port or (driver_params['port'] if hardware == 'real' else '/tmp/hedra_board')
     calibration = os.path.join(config, driver_params['calibration_file'])
 
     actions = [LogInfo(msg=f'HEDRA: profile {profile}, hardware {hardware}, port {port}')]

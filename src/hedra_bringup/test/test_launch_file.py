@@ -114,3 +114,93 @@ def test_board_commands_keep_running_without_stdin(exe):
     assert len(commands) == 1, exe
     words = [e.value for e in commands[0].elts if isinstance(e, ast.Constant)]
     assert '--no-stdin' in words and '--link' in words
+
+
+class _Recorded:
+    """Stand-in for every launch / launch_ros class: keeps its arguments."""
+
+    made = []
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+        _Recorded.made.append(self)
+
+
+class _Config(_Recorded):
+    def perform(self, context):
+        return context[self.args[0]]
+
+
+def _stub_modules(monkeypatch, share):
+    import sys
+    import types
+    names = {
+        'launch': ['LaunchDescription'],
+        'launch.actions': ['DeclareLaunchArgument', 'EmitEvent', 'ExecuteProcess', 'LogInfo',
+                           'OpaqueFunction', 'RegisterEventHandler'],
+        'launch.event_handlers': ['OnProcessIO', 'OnProcessStart'],
+        'launch.events': [],
+        'launch.substitutions': [],
+        'launch_ros.actions': ['LifecycleNode', 'Node'],
+        'launch_ros.event_handlers': ['OnStateTransition'],
+        'launch_ros.events.lifecycle': ['ChangeState'],
+        'lifecycle_msgs.msg': [],
+        'ament_index_python.packages': [],
+    }
+    for module, classes in names.items():
+        stub = types.ModuleType(module)
+        for cls in classes:
+            setattr(stub, cls, type(cls, (_Recorded,), {}))
+        monkeypatch.setitem(sys.modules, module, stub)
+    sys.modules['launch.events'].matches_action = lambda action: ('matches', action)
+    sys.modules['launch.substitutions'].LaunchConfiguration = _Config
+    sys.modules['lifecycle_msgs.msg'].Transition = type(
+        'Transition', (), {'TRANSITION_CONFIGURE': 1, 'TRANSITION_ACTIVATE': 3})
+    packages = sys.modules['ament_index_python.packages']
+    packages.get_package_share_directory = lambda package: share
+    packages.get_package_prefix = lambda package: f'/prefix/{package}'
+
+
+def _graph_actions(monkeypatch, tmp_path, **arguments):
+    import importlib.util
+    share = tmp_path / 'share'
+    share.mkdir(exist_ok=True)
+    if not (share / 'config').exists():
+        (share / 'config').symlink_to(source_config_dir())
+    _stub_modules(monkeypatch, str(share))
+    spec = importlib.util.spec_from_file_location('hedra_launch_under_test', LAUNCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    context = {name: default for name, default, _ in module.ARGUMENTS}
+    context.update(arguments)
+    _Recorded.made = []
+    return module._graph(context)
+
+
+@pytest.mark.parametrize('profile,hardware,motors', [('prototype', 'mock', '4'),
+                                                     ('paper_sim', 'mock', '46'),
+                                                     ('paper_sim', 'sim', None),
+                                                     ('prototype', 'real', None)])
+def test_the_graph_built_from_the_arguments(monkeypatch, tmp_path, profile, hardware, motors):
+    """Run the launch file's graph function against stand-ins of launch and launch_ros."""
+    actions = _graph_actions(monkeypatch, tmp_path, profile=profile, hardware=hardware)
+    nodes = {a.kwargs['executable']: a for a in actions if 'executable' in a.kwargs}
+    assert set(nodes) == {'driver_node', 'ik_node', 'gripper_node'}
+    params_file, overrides = nodes['driver_node'].kwargs['parameters']
+    assert os.path.isfile(params_file) and params_file.endswith(profile + '.yaml')
+    assert os.path.isfile(overrides['calibration_file'])
+    assert nodes['ik_node'].kwargs['parameters'] == [params_file]
+    processes = [a for a in actions if type(a).__name__ == 'ExecuteProcess']
+    expected_port = {'real': '/dev/ttyACM0'}.get(hardware, '/tmp/hedra_board')
+    assert overrides['port'] == expected_port
+    if hardware == 'real':
+        assert not processes
+        return
+    cmd, = [p.kwargs['cmd'] for p in processes]
+    assert cmd[cmd.index('--link') + 1] == expected_port
+    assert cmd[cmd.index('--baud') + 1] == str(overrides['baud'])
+    if motors:
+        assert cmd[cmd.index('--motors') + 1] == motors
+    else:
+        assert os.path.isfile(cmd[cmd.index('--calibration') + 1])
+        assert cmd[cmd.index('--profile') + 1] == 'paper_sim'
