@@ -135,3 +135,13 @@ def test_profile_errors_name_the_problem(tmp_path):
         load_parameters(str(broken))
     with pytest.raises(ProfileError, match='calibration_file'):
         driver_calibration({'driver_node': {'calibration_file': 'nope.yaml'}}, str(tmp_path))
+
+
+def test_gripper_node_refuses_an_invalid_profile(context, tmp_path):
+    with open(_path('prototype'), encoding='utf-8') as stream:
+        data = yaml.safe_load(stream)
+    data['gripper_node']['ros__parameters']['command_kind'] = 'torque'
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match='command_kind'):
+        GripperNode(context=context, cli_args=['--ros-args', '--params-file', str(bad)])
