@@ -268,8 +268,13 @@ class BoardLogic:
         m.faults |= bit
         self._disable(m)
 
-    def advance(self, now: float, max_steps: int = 2000) -> None:
-        """Run the loop periods between the last call and ``now`` (at most ``max_steps``)."""
+    def advance(self, now: float, max_steps: int = 2000, watchdog: bool = True) -> None:
+        """
+        Run the loop periods between the last call and ``now`` (at most ``max_steps``).
+
+        ``watchdog=False`` replays them without the watchdog check: for a host process that
+        could not run the board for a while and has not read the bytes that came meanwhile.
+        """
         steps = int((now - self.time) / self.dt)
         if steps <= 0:
             return
@@ -278,10 +283,12 @@ class BoardLogic:
             steps = max_steps
         for _ in range(steps):
             self.time += self.dt
-            self._tick(self.time)
+            self._tick(self.time, watchdog)
 
-    def _tick(self, now: float) -> None:
+    def _tick(self, now: float, watchdog: bool = True) -> None:
         dt = self.dt
+        if not watchdog:
+            self.last_rx = max(self.last_rx, now - self.watchdog_ms / 1000.0)
         if self.watchdog_armed and (now - self.last_rx) * 1000.0 > self.watchdog_ms:
             self.watchdog_armed = False  # re-armed by the next valid frame
             self.watchdog_tripped = True  # board flag bit 0, sticky until CLEAR_FAULTS

@@ -90,6 +90,7 @@ class MockBoard:
         self._last_byte = 0.0
         self._silent_until = 0.0
         self._reopen_at: Optional[float] = None
+        self._last_service = 0.0
         self._reboot_on_reopen = True
         self.frames_received = 0
         self.frames_sent = 0
@@ -288,6 +289,12 @@ class MockBoard:
                 self._queue_tx(self.logic.reset(now))
         if self.master is None:
             return 0.01
+        if now - self._last_service > 0.05:
+            # This thread did not run for a while (a loaded machine): the host's bytes of
+            # that time are still unread, so the watchdog cannot judge it.  A real board
+            # never stalls; do not invent a host silence.
+            self.logic.advance(now, watchdog=False)
+        self._last_service = now
         self._read(now)
         self._feed(now)
         self.logic.advance(self.clock())
