@@ -34,8 +34,9 @@ TOL_M = 5e-3
 TOL_RAD = math.radians(2.0)
 BAUD = 1000000
 # Integral action so the position loops hold the cable tensions without a steady error
-# (the driver's default is a P loop, kp 0.01 duty/count).
-DRIVER_PARAMS = {'ki': 0.05, 'i_limit': 1.0, 'reply_timeout': 0.1}
+# (the driver's default is a P loop, kp 0.01 duty/count); a reply timeout of 0.2 s (default
+# 0.04 s) because three processes share two loaded cores here.
+DRIVER_PARAMS = {'ki': 0.05, 'i_limit': 1.0, 'reply_timeout': 0.2}
 
 
 def _env():
@@ -138,7 +139,7 @@ def _enable(node, executor, deadline):
         executor.spin_until_future_complete(future, timeout_sec=5.0)
         reply = future.result()
         if reply is not None and reply.success:
-            return
+            return enable
         if time.monotonic() > deadline:
             raise RuntimeError(f'driver_node refused to enable: {reply}')
         time.sleep(0.5)
@@ -171,7 +172,8 @@ def watch_goal(context, goal, hold=2.0, timeout=60.0, tol_m=TOL_M, tol_rad=TOL_R
     :param goal: (position (3,), quaternion xyzw) in hedra_base
     :return: dict: ``reached``, ``reach_time`` s, ``errors`` [(t s, m, rad)], ``commands``
         (CableCommand statuses seen), ``held`` (largest (m, rad) from reaching on),
-        ``held_for`` s, ``final`` (last (m, rad))
+        ``held_for`` s, ``final`` (last (m, rad)), ``reenabled`` (times the driver had to
+        be enabled again, after a link loss)
     """
     node = rclpy.create_node('hedra_sim_closed_loop', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -183,7 +185,8 @@ def watch_goal(context, goal, hold=2.0, timeout=60.0, tol_m=TOL_M, tol_rad=TOL_R
                                  lambda m: commands.append(m.status), COMMAND_QOS)
         goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', COMMAND_QOS)
         deadline = time.monotonic() + timeout
-        _enable(node, executor, deadline)
+        enable = _enable(node, executor, deadline)
+        reenabled = []
         while goal_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         msg = _goal_message(goal)
@@ -193,6 +196,12 @@ def watch_goal(context, goal, hold=2.0, timeout=60.0, tol_m=TOL_M, tol_rad=TOL_R
         while time.monotonic() < deadline:
             now = time.monotonic()
             if now >= next_goal:  # the same goal again: robust to a lost first message
+                # After a link loss the driver stays disabled until ~/enable (its safety
+                # rule): enable again, as an operator would, and count it.
+                future = enable.call_async(SetBool.Request(data=True))
+                future.add_done_callback(
+                    lambda f: reenabled.append(1) if f.result() is not None and
+                    f.result().success and f.result().message != 'already enabled' else None)
                 msg.header.stamp = node.get_clock().now().to_msg()
                 goal_pub.publish(msg)
                 next_goal = now + 2.0
@@ -213,6 +222,7 @@ def watch_goal(context, goal, hold=2.0, timeout=60.0, tol_m=TOL_M, tol_rad=TOL_R
                 'commands': commands,
                 'held': (max(e[1] for e in held), max(e[2] for e in held)) if held else None,
                 'held_for': held[-1][0] - held[0][0] if held else 0.0,
+                'reenabled': len(reenabled),
                 'final': errors[-1][1:] if errors else None}
     finally:
         executor.shutdown()

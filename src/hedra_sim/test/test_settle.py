@@ -193,9 +193,13 @@ def test_overridden_profiles_are_rebuilt_from_the_document(overrides):
         robot_from_document(doc, profile='paper_sim')  # an explicit mismatching profile
 
 
+# hedra_ik documents bends in (0, ~1e-4] rad as a known near-degenerate band of its QP
+# (SOLVER_ERROR/INFEASIBLE there); like its own property tests, draw straight shapes or
+# bends of at least 1e-3 rad (0.057 deg).
 @settings(max_examples=15, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(bend=st.floats(0.0, 90.0), direction=st.floats(0.0, 360.0),
+@given(bend=st.one_of(st.just(0.0), st.floats(math.degrees(1e-3), 90.0)),
+       direction=st.floats(0.0, 360.0),
        twist=st.floats(-30.0, 30.0), contraction=st.floats(0.0, 0.3))
 def test_random_goals_hold_with_the_ik_tensions(paper_solver, paper_sim, bend, direction,
                                                 twist, contraction):

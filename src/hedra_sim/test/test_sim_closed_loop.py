@@ -26,7 +26,7 @@ def test_paper_sim_closed_loop_reaches_and_holds_the_goal(context, tmp_path):
     result = run_closed_loop(context, tmp_path, 'paper_sim', goal, hold=2.0, timeout=60.0)
     assert result['commands'] and result['commands'][-1] == CableCommand.OK, logs(tmp_path)
     # Within 5 mm and 2 deg, and every ground-truth sample of the next 2 s stays there.
-    assert result['reached'], (result['errors'][-3:], logs(tmp_path))
+    assert result['reached'], (result['errors'][-3:], result['reenabled'], logs(tmp_path))
     assert result['held_for'] >= 1.9
     worst_m, worst_rad = result['held']
     assert worst_m <= TOL_M and worst_rad <= TOL_RAD
