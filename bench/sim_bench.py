@@ -224,8 +224,8 @@ def closed_loop(timeout):
     print('\nClosed loop (goal -> ik_node -> driver_node -> hedra-sim-board -> physics, '
           f'driver {cl.DRIVER_PARAMS}, tolerance 5 mm / 2°, hold 2 s):\n')
     print('| profile | bend° | dir° | twist° | c | reached | time to reach s | worst while '
-          'holding | final ee vs goal |')
-    print('|---|---|---|---|---|---|---|---|---|')
+          'holding | final ee vs goal | driver re-enabled |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
     for profile, shapes in CLOSED_LOOP.items():
         ctx = rclpy.Context()
         rclpy.init(context=ctx)
@@ -243,7 +243,7 @@ def closed_loop(timeout):
                     reach = '-' if res['reach_time'] is None else f'{res["reach_time"]:.1f}'
                     print(f'| {profile} | {s[0]:g} | {s[1]:g} | {s[2]:g} | {s[3]:g} | '
                           f'{"yes" if res["reached"] else "no"} | {reach} | {held_txt} | '
-                          f'{final_txt} |', flush=True)
+                          f'{final_txt} | {res["reenabled"]} |', flush=True)
             finally:
                 cl.stop_processes(procs)
         ctx.try_shutdown()
