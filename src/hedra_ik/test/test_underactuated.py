@@ -1,0 +1,109 @@
+"""Underactuated IK of the prototype: goals reached through forward statics, checked in MuJoCo."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hedra_ik import kinematics
+from hedra_ik.forward_statics import ForwardStatics
+from hedra_ik.underactuated import UnderactuatedIK
+
+try:
+    from hedra_sim.settle import check_document
+except ImportError:  # pragma: no cover - hedra_sim is part of the workspace
+    check_document = None
+
+# Actuator rest-length changes (m) from the reference; their equilibria, reached slowly from
+# the upright robot, give goals that three cables can reach by construction.
+DELTAS = ([-0.0106, 0.0066, -0.0015], [-0.0075, -0.0044, -0.0143], [0.0002, 0.0032, -0.0014],
+          [-0.0119, 0.0018, 0.0012])
+
+
+@pytest.fixture(scope='module')
+def uik(proto):
+    """Return an underactuated IK sharing the session's prototype solver."""
+    return UnderactuatedIK(proto)
+
+
+def _reachable(uik, delta, steps=10):
+    eq = uik.ik.reference.config
+    for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        eq = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + s * np.asarray(delta),
+                                  eq)
+    return eq
+
+
+def _check_equilibrium_of_document(uik, doc):
+    """Check that the document's rest lengths (passive as built) hold its body poses."""
+    sol = doc['solution']
+    fs = ForwardStatics(uik.model)
+    built = uik.model.as_built_rest_lengths
+    for name, value in built.items():
+        assert sol['rest_lengths'][name] == pytest.approx(value, abs=1e-12)
+    l0, act = fs.rest_vectors(sol['rest_lengths'], sol['actuator_rest_lengths'])
+    rot = np.array([kinematics.quat_to_matrix(p['orientation_xyzw']) for p in sol['body_poses']])
+    pos = np.array([p['position'] for p in sol['body_poses']])
+    ev = fs.evaluate(rot, pos, l0, act)
+    assert np.abs(ev.gradient).max() <= 1e-7
+    return ev
+
+
+@pytest.mark.parametrize('index', range(len(DELTAS)))
+def test_position_goals_reached_and_settle_in_sim(uik, index):
+    eq = _reachable(uik, DELTAS[index])
+    goal = eq.ee_position.copy()
+    result = uik.solve_position(goal)
+    assert result.code == 'OK', result.message
+    assert result.position_error <= 1e-6
+    assert result.extra['ik'] == 'underactuated' and result.extra['min_eigenvalue'] > 0
+    doc = result.to_document()
+    assert doc['status']['equilibrium_residual'] <= 1e-7
+    assert np.linalg.norm(np.array(doc['solution']['ee_pose']['position']) - goal) <= 1e-6
+    _check_equilibrium_of_document(uik, doc)
+    if check_document is None:
+        pytest.skip('hedra_sim is not importable: settle check not run')
+    report = check_document(doc, as_built=True, from_reference=(index == 0))
+    assert report['ok'], report['reasons']
+    assert report['ee']['error_vs_goal']['position_m'] <= 2e-3
+    assert report['ee']['error_vs_goal']['angle_rad'] <= math.radians(1.0)
+
+
+def test_pose_goal_reached(uik):
+    eq = _reachable(uik, DELTAS[1])
+    result = uik.solve_pose(eq.ee_position, eq.ee_quat)
+    assert result.code == 'OK', result.message
+    assert result.position_error <= 1e-6 and result.orientation_error <= 1e-6
+    if check_document is not None:
+        report = check_document(result.to_document(), as_built=True)
+        assert report['ok'], report['reasons']
+
+
+def test_twist_is_not_reachable(uik):
+    """
+    Three cables set bend and contraction; an independent twist is UNREACHABLE.
+
+    (The helical actuator cables couple twist to contraction: the nearest pose trades
+    position for orientation, so one of the two errors is large.)
+    """
+    result = uik.solve_shape(0.0, 0.0, math.radians(20.0), 0.05)
+    assert result.code == 'UNREACHABLE'
+    assert 'error' in result.message
+    doc = result.to_document()
+    assert doc['solution'] is not None  # the nearest reachable pose
+    assert result.position_error > 5e-3 or result.orientation_error > math.radians(5.0)
+    # the nearest pose is an equilibrium with the passive cables as built
+    _check_equilibrium_of_document(uik, doc)
+
+
+def test_point_out_of_reach_is_unreachable(uik):
+    result = uik.solve_position([0.0, 0.0, 0.6])
+    assert result.code == 'UNREACHABLE' and not result.success
+    assert result.position_error > 0.1
+
+
+def test_invalid_goal(uik):
+    assert uik.solve_position([0.0, float('nan'), 0.2]).code == 'INVALID_GOAL'
+    assert uik.solve_pose([0.0, 0.0, 0.25], [0.0, 0.0, 0.0, 0.5]).code == 'INVALID_GOAL'
+    assert uik.solve_pose([0.0, 0.0, 0.25], [0, 0, 0, 1], frame_id='map').code == \
+        'INVALID_GOAL'
