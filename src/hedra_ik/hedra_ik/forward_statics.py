@@ -418,6 +418,11 @@ class ForwardStatics:
 
     def solve_vectors(self, l0, act_l0, start=None, check_stability=True):
         """Solve with rest lengths as arrays (see :meth:`rest_vectors`)."""
+        act_l0 = np.asarray(act_l0, dtype=float).reshape(-1)
+        if act_l0.size != self.n_act or not np.all(np.isfinite(act_l0)) or \
+                np.any(act_l0 <= 0.0):
+            raise ForwardStaticsError(INVALID_INPUT, 'actuator rest lengths must be '
+                                      f'{self.n_act} finite values > 0, got {act_l0.tolist()}')
         rot, pos = self._start(start)
         pos0 = pos.copy()
         ev = self.evaluate(rot, pos, l0, act_l0)

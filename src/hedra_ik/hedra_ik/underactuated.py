@@ -271,8 +271,8 @@ class UnderactuatedIK:
             reasons.append(f'actuator rest length below l0_min {model.l0_min:g} m')
         code = 'UNREACHABLE' if reasons else 'OK'
         message = ('goal unreachable: ' + '; '.join(reasons)) if reasons else ''
-        config = self._configuration(eq)
-        statics = self._statics(eq, l0, config)
+        config = self.equilibrium_configuration(eq)
+        statics = self.equilibrium_statics(eq, l0, config)
         quat = kinematics.matrix_to_quat(goal_rot).tolist()
         result = IKResult(code, message, goal_pos.tolist(), quat, model, config=config,
                           statics=statics, position_error=pos_err, orientation_error=ori_err)
@@ -289,7 +289,7 @@ class UnderactuatedIK:
         result.solve_time = time.perf_counter() - start_time
         return result
 
-    def _configuration(self, eq):
+    def equilibrium_configuration(self, eq):
         """Return a :class:`kinematics.Configuration` of the equilibrium poses."""
         bend, direction, twist = kinematics.decompose_quat(eq.ee_quat)
         spacing = np.linalg.norm(np.diff(eq.positions, axis=0), axis=1)
@@ -297,7 +297,7 @@ class UnderactuatedIK:
         return kinematics.Configuration(eq.rotations, eq.positions, eq.ee_position,
                                         eq.ee_rotation, bend, direction, twist, contraction)
 
-    def _statics(self, eq, l0, config):
+    def equilibrium_statics(self, eq, l0, config):
         """Return the :class:`StaticsResult` of an equilibrium (tensions, rest lengths)."""
         rest = solution_rest_lengths(self.model, self.passive_l0, l0, eq)
         q = eq.tensions / eq.lengths

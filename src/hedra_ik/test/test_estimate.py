@@ -1,0 +1,68 @@
+"""Pose estimate core: actuator rest lengths -> forward-statics poses, warm-started."""
+
+import numpy as np
+import pytest
+
+from hedra_ik.pose_estimate import PoseEstimator
+from hedra_ik.underactuated import UnderactuatedIK
+
+
+@pytest.fixture(scope='module')
+def estimator(proto):
+    """Return an estimator on the session's prototype solver."""
+    return PoseEstimator(UnderactuatedIK(proto))
+
+
+def test_estimate_matches_forward_statics_and_ik(estimator):
+    uik = estimator.uik
+    goal = uik.equilibrium(uik.reference_l0 + np.array([-0.006, 0.002, -0.004]),
+                           uik.ik.reference.config).ee_position
+    result = uik.solve_position(goal)
+    assert result.code == 'OK', result.message
+    lengths = [result.actuator_rest_lengths[a] for a in uik.model.actuator_names]
+    estimator.reset()
+    est = estimator.estimate(lengths)
+    assert est.ok, est.message
+    assert np.linalg.norm(est.ee_position - np.asarray(goal)) <= 1e-6
+    poses = result.body_poses()
+    for pose, position in zip(poses, est.equilibrium.positions):
+        assert np.allclose(pose['position'], position, atol=1e-6)
+    assert est.result.to_document()['solution']['ee_pose'] is not None
+
+
+def test_estimate_follows_a_trajectory_warm(estimator):
+    ref = estimator.uik.reference_l0
+    estimator.reset()
+    previous = None
+    for i in range(30):
+        lengths = ref + 0.004 * np.array([np.sin(i / 5.0), np.cos(i / 5.0) - 1.0, 0.0])
+        est = estimator.estimate(lengths)
+        assert est.ok, est.message
+        cold = estimator.uik.fs.solve_vectors(estimator.uik.passive_l0, lengths,
+                                              estimator.uik.ik.reference.config)
+        assert np.linalg.norm(est.ee_position - cold.ee_position) <= 1e-9
+        if previous is not None:
+            assert np.linalg.norm(est.ee_position - previous) < 0.01  # no jumps
+        previous = est.ee_position.copy()
+
+
+def test_joint_state_mapping_and_bad_values(estimator):
+    names = ['a2', 'a0', 'a1', 'extra']
+    out = estimator.rest_lengths_from_joint_state(names, [0.3, 0.1, 0.2, 9.0])
+    assert out.tolist() == [0.1, 0.2, 0.3]
+    with pytest.raises(ValueError, match='a2'):
+        estimator.rest_lengths_from_joint_state(['a0', 'a1'], [0.1, 0.2])
+    with pytest.raises(ValueError, match='non-finite'):
+        estimator.rest_lengths_from_joint_state(['a0', 'a1', 'a2'], [0.1, float('nan'), 0.2])
+    bad = estimator.estimate([0.28, -1.0, 0.28])
+    assert not bad.ok and bad.code == 'INVALID_INPUT'
+    # every cable far too long: no equilibrium, reported (not an answer)
+    uik = estimator.uik
+    saved = uik.passive_l0
+    try:
+        uik.passive_l0 = np.where(uik.fs.passive, 10.0, 0.0)
+        est = estimator.estimate([10.0, 10.0, 10.0])
+        assert not est.ok and est.code == 'DIVERGED' and est.result is None
+    finally:
+        uik.passive_l0 = saved
+        estimator.reset()
