@@ -1,0 +1,79 @@
+"""estimate_node over rclpy: JointState in, PoseStamped matching forward statics out."""
+
+import os
+import time
+
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+
+from hedra_ik.estimate_node import EstimateNode
+
+DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', 100 + os.getpid() % 100))
+
+
+@pytest.fixture
+def graph():
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    executor = SingleThreadedExecutor(context=context)
+    node = EstimateNode(context=context)
+    peer = rclpy.create_node('estimate_test_peer', context=context)
+    poses = []
+    pub = peer.create_publisher(JointState, '/hedra/joint_states', 10)
+    peer.create_subscription(PoseStamped, '/hedra/ee_pose_estimate', poses.append, 100)
+    executor.add_node(node)
+    executor.add_node(peer)
+    yield node, pub, poses, executor
+    executor.shutdown()
+    peer.destroy_node()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def _state(names, values, sec=0):
+    msg = JointState()
+    msg.header.stamp.sec = sec
+    msg.name = list(names)
+    msg.position = [float(v) for v in values]
+    return msg
+
+
+def _spin_until(executor, done, timeout=10.0):
+    end = time.monotonic() + timeout
+    while not done() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
+def test_joint_state_in_pose_out(graph):
+    node, pub, poses, executor = graph
+    uik = node.estimator.uik
+    lengths = uik.reference_l0 + np.array([-0.006, 0.003, -0.002])
+    expected = uik.fs.solve_vectors(uik.passive_l0, lengths, uik.ik.reference.config)
+    names = list(reversed(node.estimator.model.actuator_names))
+    for _ in range(100):  # until discovery is done
+        pub.publish(_state(names, lengths[::-1], sec=42))
+        if _spin_until(executor, lambda: poses, timeout=0.1):
+            break
+    assert poses, 'no PoseStamped received'
+    msg = poses[-1]
+    assert msg.header.frame_id == 'hedra_base' and msg.header.stamp.sec == 42
+    p = msg.pose.position
+    assert np.linalg.norm([p.x - expected.ee_position[0], p.y - expected.ee_position[1],
+                           p.z - expected.ee_position[2]]) <= 1e-9
+    q = msg.pose.orientation
+    assert abs(abs(np.dot([q.x, q.y, q.z, q.w], expected.ee_quat)) - 1.0) <= 1e-9
+
+
+def test_bad_joint_state_publishes_nothing(graph):
+    node, pub, poses, executor = graph
+    for _ in range(20):
+        pub.publish(_state(['a0', 'a1'], [0.28, 0.28]))
+        executor.spin_once(timeout_sec=0.05)
+    _spin_until(executor, lambda: node.failures > 0, timeout=5.0)
+    assert node.failures > 0
+    assert not poses and node.count == 0
