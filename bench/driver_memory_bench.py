@@ -69,6 +69,8 @@ def main():
         next_pub = t0
         next_sample = t0 + args.warmup
         samples = []
+        reenables = 0
+        pending = None
         while time.monotonic() - t0 < args.seconds + args.warmup:
             now = time.monotonic()
             if now >= next_pub:
@@ -80,13 +82,23 @@ def main():
                 msg.actuator_rest_lengths = [0.30 + 0.01 * math.sin(phase + k) for k in range(3)]
                 pub.publish(msg)
                 next_pub += 0.01
+            st = last.get('status')
+            if st is not None and st.driver_state == 'IDLE' and pending is None:
+                # after a link loss the driver waits in IDLE for ~/enable (by design)
+                pending = enable.call_async(SetBool.Request(data=True))
+                reenables += 1
+            if pending is not None and pending.done():
+                pending = None
+                last.pop('status', None)
             if now >= next_sample:
                 st = last.get('status')
                 samples.append((now - t0 - args.warmup, rss_kib(driver.pid),
                                 st.frames_sent if st else 0,
                                 f'{st.driver_state} {st.fault_reason}' if st else '?'))
                 print(f'{samples[-1][0]:7.1f} s  RSS {samples[-1][1]} KiB  frames_sent '
-                      f'{samples[-1][2]}  {samples[-1][3]}', flush=True)
+                      f'{samples[-1][2]}  {samples[-1][3]}  timeouts '
+                      f'{st.timeouts if st else "?"}  reconnects {st.reconnects if st else "?"}'
+                      f'  re-enables {reenables}', flush=True)
                 next_sample += args.sample
             ex.spin_once(timeout_sec=max(0.0, min(next_pub, next_sample) - time.monotonic()))
         first, end = samples[0], samples[-1]
