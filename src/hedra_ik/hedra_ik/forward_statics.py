@@ -444,7 +444,7 @@ class ForwardStatics:
             alpha = 1.0
             for _ in range(30):
                 r_new, p_new = self._apply(rot, pos, alpha * step)
-                ev_new = self.evaluate(r_new, p_new, l0, act_l0, hessian=False)
+                ev_new = self.evaluate(r_new, p_new, l0, act_l0)
                 drop = ev_new.energy - ev.energy
                 slack = 1e-13 * (abs(ev.energy) + 1.0)
                 if drop <= 1e-4 * alpha * slope + slack:
@@ -462,12 +462,12 @@ class ForwardStatics:
                 raise ForwardStaticsError(
                     DIVERGED, f'a body moved more than {self.divergence_distance:.3g} m from '
                     'the start (energy unbounded below: too few taut cables?)', res)
-            ev = self.evaluate(rot, pos, l0, act_l0)
+            ev = ev_new
         res = self._result(OK, rot, pos, ev, it)
         res.extra['last_shift'] = shift
         if check_stability:
             eig = res.min_eigenvalue
-            largest = float(np.max(np.abs(np.linalg.eigvalsh(ev.hessian))))
+            largest = res.extra['max_abs_eigenvalue']
             if eig <= self.stability_tol * largest:
                 res.code = UNSTABLE
                 res.message = (f'equilibrium is not stable: smallest reduced-Hessian '
@@ -480,14 +480,17 @@ class ForwardStatics:
             ev = self.evaluate(rot, pos, *rest)
         force, moment = self._residuals(ev.gradient)
         try:
-            eig = float(np.linalg.eigvalsh(ev.hessian)[0])
+            eigs = np.linalg.eigvalsh(ev.hessian)
+            eig, top = float(eigs[0]), float(np.max(np.abs(eigs)))
         except (np.linalg.LinAlgError, ValueError, TypeError):
-            eig = float('nan')
+            eig = top = float('nan')
         ee_rot = rot[-1] @ self.model.ee_orientation_local()
         ee_pos = pos[-1] + rot[-1][:, 2] * self.model.h
-        return ForwardStaticsResult(code, '', rot, pos, ee_pos, ee_rot, ev.energy, force,
-                                    moment, eig, it, ev.tensions, ev.lengths,
-                                    ev.actuator_tensions, ev.hessian, ev.actuator_jacobian)
+        result = ForwardStaticsResult(code, '', rot, pos, ee_pos, ee_rot, ev.energy, force,
+                                      moment, eig, it, ev.tensions, ev.lengths,
+                                      ev.actuator_tensions, ev.hessian, ev.actuator_jacobian)
+        result.extra['max_abs_eigenvalue'] = top
+        return result
 
     # ------------------------------------------------------------------ sensitivities
     def rest_length_jacobian(self, result):

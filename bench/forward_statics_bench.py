@@ -1,0 +1,264 @@
+#!/usr/bin/env python3
+"""
+hedra_ik forward statics benchmark: equilibrium solves, underactuated IK, pose estimate rate.
+
+    python bench/forward_statics_bench.py [--samples 200] [--goals 60] [--ros]
+
+Everything for N = 6 on the ``prototype`` profile (passive cables as built), in one run:
+
+- forward statics: ``ForwardStatics.solve_vectors`` (Newton, exact Hessian) along a smooth
+  trajectory of actuator rest lengths, warm-started from the previous equilibrium (what the
+  estimator does) and cold from the reference pose; baseline ``scipy.optimize.minimize``
+  (BFGS) on the same energy and the same analytic gradient (rotation vectors about the
+  start, gradient mapped through the left Jacobian of SO(3)), gtol = the force tolerance;
+- underactuated IK: ``UnderactuatedIK.solve_position`` on goals that are equilibria of a
+  smooth actuator trajectory (reachable by construction), solved in order; baseline
+  ``scipy.optimize.least_squares`` (method ``lm``, finite-difference Jacobian) on the same
+  residual with the same warm-started forward statics;
+- pose estimate: ``PoseEstimator.estimate`` per 100 Hz joint state of that trajectory
+  (in-process: per-call latency against the 10 ms period); with ``--ros``, also
+  estimate_node over rclpy: JointState published at 100 Hz for 5 s, PoseStamped counted.
+"""
+
+import argparse
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, '..', 'src', 'hedra_ik'))
+
+from hedra_ik.forward_statics import exp_so3, skew  # noqa: E402
+from hedra_ik.pose_estimate import PoseEstimator  # noqa: E402
+from hedra_ik.underactuated import UnderactuatedIK  # noqa: E402
+
+
+def left_jacobian(w):
+    """Return J_l(w) of SO(3): exp(w + dw) = exp(J_l dw) exp(w) to first order."""
+    theta = float(np.linalg.norm(w))
+    k = skew(w)
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * k
+    return (np.eye(3) + (1.0 - math.cos(theta)) / theta ** 2 * k
+            + (theta - math.sin(theta)) / theta ** 3 * (k @ k))
+
+
+def scipy_forward_statics(fs, l0, act, start_rot, start_pos):
+    """Minimise the same energy with BFGS over (p, w) with R = exp(w) R_start."""
+    n = fs.n
+
+    def unpack(x):
+        s = x.reshape(n - 1, 6)
+        rot = start_rot.copy()
+        pos = start_pos.copy()
+        pos[1:] = s[:, :3]
+        rot[1:] = exp_so3(s[:, 3:]) @ start_rot[1:]
+        return rot, pos, s
+
+    def fun(x):
+        rot, pos, s = unpack(x)
+        ev = fs.evaluate(rot, pos, l0, act, hessian=False)
+        g = ev.gradient.reshape(n - 1, 6).copy()
+        for k in range(n - 1):
+            g[k, 3:] = left_jacobian(s[k, 3:]).T @ g[k, 3:]
+        return ev.energy, g.reshape(-1)
+
+    x0 = np.concatenate([start_pos[1:], np.zeros((n - 1, 3))], axis=1).reshape(-1)
+    res = minimize(fun, x0, jac=True, method='BFGS',
+                   options={'gtol': fs.force_tol, 'maxiter': 5000})
+    rot, pos, _ = unpack(res.x)
+    ev = fs.evaluate(rot, pos, l0, act, hessian=False)
+    return rot, pos, float(np.abs(ev.gradient).max()), res.nit
+
+
+def trajectory(uik, count, amplitude=0.006):
+    """Smooth actuator rest lengths: a circle of bends plus a slow common shortening."""
+    ref = uik.reference_l0
+    t = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+    phase = np.array([0.0, 2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0])
+    common = -0.003 * (1.0 - np.cos(t))[:, None]
+    return ref + amplitude * np.sin(t[:, None] + phase) + common
+
+
+def stats(values):
+    arr = np.asarray(values) * 1e3
+    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99)), float(arr.max())
+
+
+def bench_forward(uik, lengths, rows):
+    fs = uik.fs
+    warm_t, cold_t, scipy_t, errors, scipy_res, scipy_err = [], [], [], [], [], []
+    ref = uik.ik.reference.config
+    last = ref
+    for i, act in enumerate(lengths):
+        t0 = time.perf_counter()
+        eq = fs.solve_vectors(uik.passive_l0, act, last)
+        warm_t.append(time.perf_counter() - t0)
+        last = eq
+        if i % 10:
+            continue
+        t0 = time.perf_counter()
+        cold = fs.solve_vectors(uik.passive_l0, act, ref)
+        cold_t.append(time.perf_counter() - t0)
+        errors.append(float(np.abs(cold.positions - eq.positions).max()))
+        t0 = time.perf_counter()
+        _, pos, res, _ = scipy_forward_statics(fs, uik.passive_l0, act, ref.rotations,
+                                               ref.positions)
+        scipy_t.append(time.perf_counter() - t0)
+        scipy_res.append(res)
+        scipy_err.append(float(np.abs(pos - eq.positions).max()))
+    rows.append(('forward statics, warm start (previous equilibrium)', len(warm_t),
+                 *stats(warm_t), ''))
+    rows.append(('forward statics, cold start (reference pose)', len(cold_t),
+                 *stats(cold_t), f'same poses as warm within {max(errors):.1e} m'))
+    rows.append(('scipy BFGS, same energy+gradient, from reference', len(scipy_t),
+                 *stats(scipy_t), f'residual <= {max(scipy_res):.1e} N, poses within '
+                 f'{max(scipy_err):.1e} m of Newton'))
+    return stats(warm_t)[0], stats(cold_t)[0], stats(scipy_t)[0]
+
+
+def bench_ik(uik, lengths, rows):
+    goals, eq = [], uik.ik.reference.config
+    for act in lengths:
+        eq = uik.fs.solve_vectors(uik.passive_l0, act, eq)
+        goals.append(eq.ee_position.copy())
+    times, errs, codes = [], [], {}
+    uik._last = None
+    for goal in goals:
+        t0 = time.perf_counter()
+        result = uik.solve_position(goal)
+        times.append(time.perf_counter() - t0)
+        codes[result.code] = codes.get(result.code, 0) + 1
+        errs.append(result.position_error)
+    rows.append(('underactuated IK (implicit Jacobian), goals in order', len(times),
+                 *stats(times), f'codes {codes}, max error {max(errs):.1e} m'))
+    # baseline: least_squares with finite differences on the same residual
+    b_times, b_errs = [], []
+    subset = goals[::max(1, len(goals) // 15)]
+    for goal in subset:
+        start = {'eq': uik.ik.reference.config}
+        t0 = time.perf_counter()
+        fd = uik.ik.solve_position(goal)
+        x0 = np.array([fd.actuator_rest_lengths[a] for a in uik.model.actuator_names])
+
+        def residual(x, goal=goal, start=start):
+            e = uik.fs.solve_vectors(uik.passive_l0, x, start['eq'])
+            start['eq'] = e
+            return e.ee_position - goal
+
+        out = least_squares(residual, x0, method='lm', xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                            max_nfev=400)
+        b_times.append(time.perf_counter() - t0)
+        b_errs.append(float(np.linalg.norm(out.fun)))
+    rows.append(('scipy least_squares (lm, finite differences), same residual',
+                 len(b_times), *stats(b_times), f'max error {max(b_errs):.1e} m'))
+    return stats(times)[0], stats(b_times)[0], codes
+
+
+def bench_estimate(uik, lengths, rows):
+    est = PoseEstimator(uik)
+    est.reset()
+    times = []
+    for act in lengths:
+        t0 = time.perf_counter()
+        out = est.estimate(act)
+        times.append(time.perf_counter() - t0)
+        assert out.ok, out.message
+    over = sum(t > 0.010 for t in times)
+    rows.append(('pose estimate per joint state (in-process)', len(times), *stats(times),
+                 f'{over} over the 10 ms period of 100 Hz'))
+    return times
+
+
+def bench_ros(lengths, seconds=5.0):
+    """Publish JointState at 100 Hz to estimate_node; count the PoseStamped received."""
+    import threading
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import JointState
+    from hedra_ik.estimate_node import EstimateNode
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', 45)))
+    node = EstimateNode(context=context)
+    peer = rclpy.create_node('estimate_bench_peer', context=context)
+    got = []
+    pub = peer.create_publisher(JointState, '/hedra/joint_states', 10)
+    peer.create_subscription(PoseStamped, '/hedra/ee_pose_estimate',
+                             lambda m: got.append(time.perf_counter()), 100)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    names = list(node.estimator.model.actuator_names)
+
+    def publish(i):
+        msg = JointState()
+        msg.name = names
+        msg.position = [float(v) for v in lengths[i % len(lengths)]]
+        pub.publish(msg)
+
+    end = time.monotonic() + 3.0
+    while not got and time.monotonic() < end:  # discovery
+        publish(0)
+        time.sleep(0.02)
+    time.sleep(0.1)
+    got.clear()
+    sent = 0
+    start = time.monotonic()
+    while time.monotonic() - start < seconds:
+        publish(sent)
+        sent += 1
+        time.sleep(max(0.0, start + sent * 0.01 - time.monotonic()))
+    time.sleep(0.2)
+    executor.shutdown()
+    spinner.join(timeout=2.0)
+    peer.destroy_node()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return sent, len(got), len(got) / seconds
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--samples', type=int, default=200, help='trajectory length')
+    parser.add_argument('--goals', type=int, default=60, help='underactuated IK goals')
+    parser.add_argument('--ros', action='store_true', help='also time estimate_node (rclpy)')
+    args = parser.parse_args()
+    load0 = os.getloadavg()
+    uik = UnderactuatedIK('prototype')
+    lengths = trajectory(uik, args.samples)
+    rows = []
+    fw, fc, fs_scipy = bench_forward(uik, lengths, rows)
+    ik, ik_scipy, _ = bench_ik(uik, trajectory(uik, args.goals), rows)
+    bench_estimate(uik, lengths, rows)
+    ros = bench_ros(trajectory(uik, 500)) if args.ros else None
+    load1 = os.getloadavg()
+    print(f'Machine: nproc {os.cpu_count()}, {platform.processor() or platform.machine()}, '
+          f'Python {platform.python_version()}, numpy {np.__version__}; load average '
+          f'{" ".join(f"{v:.2f}" for v in load0)} at the start, '
+          f'{" ".join(f"{v:.2f}" for v in load1)} at the end.')
+    print()
+    print('| what | calls | p50 ms | p99 ms | max ms | notes |')
+    print('|---|---|---|---|---|---|')
+    for name, count, p50, p99, top, note in rows:
+        print(f'| {name} | {count} | {p50:.3f} | {p99:.3f} | {top:.3f} | {note} |')
+    print()
+    print(f'Ratios (p50): scipy BFGS / Newton cold {fs_scipy / fc:.1f}x, '
+          f'/ Newton warm {fs_scipy / fw:.1f}x; least_squares-FD / underactuated IK '
+          f'{ik_scipy / ik:.1f}x.')
+    if ros is not None:
+        sent, got, rate = ros
+        print(f'estimate_node over rclpy: {sent} JointState sent at 100 Hz over 5 s, {got} '
+              f'PoseStamped received ({rate:.1f} Hz; keep-last-1 subscription, so a late '
+              'estimate drops states instead of queueing them).')
+
+
+if __name__ == '__main__':
+    main()
