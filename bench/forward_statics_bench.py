@@ -225,12 +225,66 @@ def bench_ros(lengths, seconds=5.0):
     return sent, len(got), len(got) / seconds
 
 
+def workspace(uik, directions=12, step=0.0005, longest=0.1, snap=0.005):
+    """
+    Quasi-static reach: ramp actuator rest lengths, warm-starting every equilibrium.
+
+    Pull direction phi shortens actuator a by ``s cos(phi - 120 a deg)`` (lengthening the
+    others); s grows by ``step`` until the forward statics fails (UNSTABLE/DIVERGED) or the
+    end-effector jumps more than ``snap`` in one step (snap-through to another branch).
+    Returns rows at the largest tilt along the ramp (phi deg, s mm, tilt deg, tilt direction
+    deg, z mm, min and max actuator tension N), then why the ramp stopped, the last s (mm)
+    and the ee height there (mm). A last row ramps all three equally (contraction).
+    """
+    from hedra_ik.forward_statics import ForwardStaticsError
+    rows = []
+    angles = np.array([0.0, 2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0])
+    cases = [(math.degrees(phi), -np.cos(phi - angles))
+             for phi in np.linspace(0.0, 2.0 * math.pi, directions, endpoint=False)]
+    cases.append(('all', -np.ones(3)))
+    for label, pattern in cases:
+        eq = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0, uik.ik.reference.config)
+        best, reason, s_len, peak = eq, f'reached s = {longest * 1000:g} mm', 0.0, None
+        for s_len in np.arange(step, longest + 1e-12, step):
+            try:
+                new = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + s_len * pattern,
+                                           best)
+            except ForwardStaticsError as exc:
+                reason = exc.code
+                break
+            if np.linalg.norm(new.ee_position - best.ee_position) > snap:
+                reason = 'snap-through'
+                break
+            best = new
+            z = best.ee_rotation[:, 2]
+            tilt = math.degrees(math.atan2(math.hypot(z[0], z[1]), z[2]))
+            if peak is None or tilt > peak[2] + 1e-9:
+                peak = (label, s_len * 1000, tilt, math.degrees(math.atan2(z[1], z[0])),
+                        best.ee_position[2] * 1000, float(best.actuator_tensions.min()),
+                        float(best.actuator_tensions.max()))
+        rows.append(peak + (reason, (s_len - step) * 1000, best.ee_position[2] * 1000))
+    return rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--samples', type=int, default=200, help='trajectory length')
     parser.add_argument('--goals', type=int, default=60, help='underactuated IK goals')
     parser.add_argument('--ros', action='store_true', help='also time estimate_node (rclpy)')
+    parser.add_argument('--workspace', action='store_true',
+                        help='only the quasi-static reach table of the prototype')
     args = parser.parse_args()
+    if args.workspace:
+        uik = UnderactuatedIK('prototype')
+        print('| pull dir deg | largest tilt deg | toward deg | at s mm | ee z mm | '
+              'min / max actuator N | ramp stopped by | last s mm | ee z there mm |')
+        print('|---|---|---|---|---|---|---|---|---|')
+        for row in workspace(uik):
+            label, s_len, tilt, toward, z, t_lo, t_hi, why, last, z_last = row
+            name = label if isinstance(label, str) else f'{label:.0f}'
+            print(f'| {name} | {tilt:.1f} | {toward:.0f} | {s_len:.1f} | {z:.1f} | '
+                  f'{t_lo:.1f} / {t_hi:.1f} | {why} | {last:.1f} | {z_last:.1f} |')
+        return
     load0 = os.getloadavg()
     uik = UnderactuatedIK('prototype')
     lengths = trajectory(uik, args.samples)
