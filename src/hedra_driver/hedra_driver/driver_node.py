@@ -21,6 +21,7 @@ from hedra_driver.mapping import (ActuatorCalibration, Calibration, CalibrationE
 from hedra_msgs.msg import ActuatorCommand, BoardStatus, CableCommand
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -230,10 +231,15 @@ class DriverNode(LifecycleNode):
         keep('service', self.create_service(SetBool, '~/enable', self._on_enable))
         keep('service', self.create_service(Trigger, '~/clear_fault', self._on_clear_fault))
         keep('service', self.create_service(Trigger, '~/home', self._on_home))
+        # Publishing only reads the link's latest snapshot, so on a multi-threaded executor it
+        # runs beside a slow board exchange instead of waiting behind it.
+        publishing = MutuallyExclusiveCallbackGroup()
         self._timers = [
             self.create_timer(1.0 / self.param('cycle_rate'), self._cycle),
-            self.create_timer(1.0 / self.param('status_rate'), self._publish_status),
-            self.create_timer(1.0 / self.param('diagnostics_rate'), self._publish_diagnostics),
+            self.create_timer(1.0 / self.param('status_rate'), self._publish_status,
+                              callback_group=publishing),
+            self.create_timer(1.0 / self.param('diagnostics_rate'), self._publish_diagnostics,
+                              callback_group=publishing),
         ]
 
     # ------------------------------------------------------------------ board setup

@@ -343,3 +343,25 @@ def test_home_zeroes_encoders_only_when_idle(rig):
     assert rig.positions() == pytest.approx([0, 0, 0, 0], abs=1)
     js = rig.joints[-1]
     assert js.position[0] == pytest.approx(0.30, abs=2e-5), 'reference rest length at 0'
+
+
+def test_status_keeps_its_rate_beside_slow_exchanges(tmp_path):
+    """On a multi-threaded executor, publishing does not wait behind slow board replies."""
+    from rclpy.executors import MultiThreadedExecutor
+    rig = Rig(tmp_path, cycle_rate=20.0, status_rate=20.0, reply_timeout=0.5)
+    try:
+        rig.executor = MultiThreadedExecutor(num_threads=3, context=rig.ctx)
+        rig.executor.add_node(rig.node)
+        rig.executor.add_node(rig.peer)
+        rig.up()
+        rig.spin_until(lambda: rig.joints, 5.0, 'first joint state')
+        rig.board.set_reply_delay(0.2)  # each exchange now blocks its callback for 0.2 s
+        rig.spin_for(0.5)
+        start = len(rig.joints)
+        rig.spin_for(2.0)
+        # 20 Hz for 2 s is 40; behind 0.2 s exchanges in one callback group it would be
+        # at most 10.
+        assert len(rig.joints) - start >= 20
+    finally:
+        rig.board.set_reply_delay(0.0)
+        rig.close()
