@@ -69,8 +69,13 @@ class UnderactuatedIK:
         self.rotation_weight = reach if rotation_weight is None else rotation_weight
         self.max_iter = max_iter
         self.min_actuator_tension = min_actuator_tension
-        self.initial_radius = 0.003  # m of actuator rest length per step
-        self.max_radius = 0.02
+        self.initial_radius = 0.002  # m of actuator rest length per step
+        self.max_radius = 0.005
+        self.branch_tol = 1e-3  # m of end-effector motion off the linear prediction
+        self.use_atlas = True
+        self.quick_iter = 12  # iterations for the quick starts before the atlas is tried
+        self.atlas_reach = 0.06  # m of rest-length change along the atlas ramps
+        self._atlas = None
         self.passive_l0, _ = self.fs.rest_vectors(None, self.ik.reference.statics
                                                   .actuator_rest_lengths)
         ref = self.ik.reference
@@ -117,7 +122,7 @@ class UnderactuatedIK:
         direct[-len(short):] = np.diag(active.astype(float))
         return res, jac, direct
 
-    def _lm(self, l0, start, goal_pos, goal_rot, mode):
+    def _lm(self, l0, start, goal_pos, goal_rot, mode, max_iter=None):
         """
         Levenberg-Marquardt on the actuator rest lengths; returns (eq, l0, iterations).
 
@@ -134,7 +139,7 @@ class UnderactuatedIK:
         radius = self.initial_radius
         it = 0
         tiny = (0.01 * self.position_tol) ** 2
-        for it in range(1, self.max_iter + 1):
+        for it in range(1, (max_iter or self.max_iter) + 1):
             if cost <= tiny:
                 break
             jac = jac_x @ self.fs.rest_length_jacobian(eq) + direct
@@ -158,6 +163,9 @@ class UnderactuatedIK:
                     continue
                 res_t, jac_t, direct_t = self._residual(eq_t, goal_pos, goal_rot, mode)
                 cost_t = float(res_t @ res_t)
+                if self._jumped(res, res_t, jac @ step):
+                    radius *= 0.25
+                    continue
                 if cost_t < cost:
                     ratio = (cost - cost_t) / max(predicted, 1e-300)
                     if ratio > 0.5:
@@ -177,6 +185,17 @@ class UnderactuatedIK:
             if not improved or small:
                 break
         return eq, l0, it
+
+    def _jumped(self, res, res_new, predicted_change):
+        """
+        Return True when a step left the equilibrium branch it started on.
+
+        The same rest lengths can hold the prototype in more than one stable equilibrium;
+        a warm-started equilibrium that moved far from the linear prediction (by more than
+        half the predicted change plus ``branch_tol``) snapped to another one.
+        """
+        miss = float(np.linalg.norm(res_new - res - predicted_change))
+        return miss > 0.5 * float(np.linalg.norm(predicted_change)) + self.branch_tol
 
     def _retension(self, eq, l0):
         """
@@ -199,14 +218,13 @@ class UnderactuatedIK:
 
     # ------------------------------------------------------------------ goals
     def _starts(self, fd):
-        """Start values, best first: force-density solution, last goal, reference."""
+        """Quick starts (few iterations): the last goal's solution, the force-density one."""
         starts = []
+        if self._last is not None:
+            starts.append((self._last_l0.copy(), self._last))
         st = fd.statics if fd is not None else None
         if st is not None and st.ok and fd.config is not None:
             starts.append((np.array(st.actuator_rest_lengths, dtype=float), fd.config))
-        if self._last is not None:
-            starts.append((self._last_l0.copy(), self._last))
-        starts.append((self.reference_l0.copy(), self.ik.reference.config))
         return starts
 
     def _reachable_cost(self, mode):
@@ -214,11 +232,65 @@ class UnderactuatedIK:
             return self.position_tol ** 2
         return min(self.position_tol, self.rotation_weight * self.orientation_tol) ** 2
 
+    def atlas(self):
+        """
+        Return the reach atlas: quasi-static equilibria along ramps of rest lengths.
+
+        Built once on first use (about a thousand warm-started equilibria): pull direction
+        phi (every 30 deg) shortens actuator a by ``s cos(phi - 120 a deg)`` for s up to
+        ``atlas_reach`` in 1 mm steps, plus a common shortening; every 4th equilibrium is
+        kept as a start for goals the direct starts miss (the prototype's equilibria depend
+        on the path, and a least-squares path from the upright pose can run into the soft
+        regions where passive rims go slack).
+        """
+        if self._atlas is not None:
+            return self._atlas
+        entries = []
+        angles = np.array([0.0, 2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0])
+        patterns = [-np.cos(phi - angles) for phi in np.radians(np.arange(0.0, 360.0, 30.0))]
+        patterns.append(-np.ones(3))
+        ref = self.ik.reference.config
+        for pattern in patterns:
+            eq = ref
+            for i, s_len in enumerate(np.arange(0.001, self.atlas_reach + 1e-12, 0.001)):
+                l0 = self.reference_l0 + s_len * pattern
+                try:
+                    new = self.fs.solve_vectors(self.passive_l0, l0, eq)
+                except ForwardStaticsError:
+                    break
+                before = getattr(eq, 'ee_position', new.ee_position)
+                if np.linalg.norm(new.ee_position - before) > 0.01:
+                    break  # snapped: the branch ends here
+                eq = new
+                if i % 4 == 3:
+                    entries.append((l0, eq))
+        self._atlas = entries
+        return entries
+
+    def _atlas_starts(self, goal_pos, count=3):
+        entries = self.atlas()
+        if not entries:
+            return []
+        dist = [float(np.linalg.norm(eq.ee_position - goal_pos)) for _, eq in entries]
+        return [(entries[i][0].copy(), entries[i][1]) for i in np.argsort(dist)[:count]]
+
     def _solve(self, goal_pos, goal_rot, mode, fd, start_time):
+        """Quick starts first, then the nearest atlas equilibria, then the reference."""
         best, error, total = None, None, 0
-        for l0, start in self._starts(fd):
+        plan = [(l0, start, self.quick_iter) for l0, start in self._starts(fd)]
+        stage = 0
+        while plan or stage < 2:
+            if not plan:
+                stage += 1
+                if stage == 1 and self.use_atlas:
+                    plan = [(l0, st, self.max_iter) for l0, st in self._atlas_starts(goal_pos)]
+                elif stage == 2:
+                    plan = [(self.reference_l0.copy(), self.ik.reference.config,
+                             self.max_iter)]
+                continue
+            l0, start, cap = plan.pop(0)
             try:
-                eq, l0, iters = self._lm(l0, start, goal_pos, goal_rot, mode)
+                eq, l0, iters = self._lm(l0, start, goal_pos, goal_rot, mode, cap)
             except ForwardStaticsError as exc:
                 error = exc
                 continue

@@ -107,3 +107,27 @@ def test_invalid_goal(uik):
     assert uik.solve_pose([0.0, 0.0, 0.25], [0.0, 0.0, 0.0, 0.5]).code == 'INVALID_GOAL'
     assert uik.solve_pose([0.0, 0.0, 0.25], [0, 0, 0, 1], frame_id='map').code == \
         'INVALID_GOAL'
+
+
+@pytest.mark.parametrize('phi_deg,s_len', [(0.0, 0.03), (90.0, 0.03)])
+def test_large_bend_goals_reached_and_settle_in_sim(uik, phi_deg, s_len):
+    """
+    Goals 40-55 deg of tilt away, reached by ramping the rest lengths slowly (1 mm steps).
+
+    A least-squares path from the upright pose runs into the soft region where passive rims
+    go slack; the reach atlas gives starts near such goals.
+    """
+    angles = np.radians([0.0, 120.0, -120.0])
+    pattern = -np.cos(math.radians(phi_deg) - angles)
+    eq = uik.ik.reference.config
+    for s in np.arange(0.001, s_len + 1e-12, 0.001):
+        eq = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + s * pattern, eq)
+    assert kinematics.rotation_angle(eq.ee_rotation) > math.radians(35.0)
+    uik._last = None  # a cold goal
+    result = uik.solve_position(eq.ee_position)
+    assert result.code == 'OK', result.message
+    assert result.position_error <= 1e-6
+    if check_document is None:
+        pytest.skip('hedra_sim is not importable: settle check not run')
+    report = check_document(result.to_document(), as_built=True)
+    assert report['ok'], report['reasons']
