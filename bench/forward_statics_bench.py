@@ -137,6 +137,34 @@ def bench_ik(uik, lengths, rows):
         errs.append(result.position_error)
     rows.append(('underactuated IK (implicit Jacobian), goals in order', len(times),
                  *stats(times), f'codes {codes}, max error {max(errs):.1e} m'))
+    # cold goals anywhere in +-15 mm of rest length (tilts to ~25 deg), atlas built first
+    t0 = time.perf_counter()
+    uik.atlas()
+    atlas_time = time.perf_counter() - t0
+    rng = np.random.default_rng(7)
+    c_times, c_codes, c_errs, snapped = [], {}, [], 0
+    while len(c_times) < 20:
+        delta = rng.uniform(-0.015, 0.015, 3)
+        eq = uik.ik.reference.config
+        jump = 0.0
+        for s in np.linspace(0.0, 1.0, 16)[1:]:
+            new = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + s * delta, eq)
+            if hasattr(eq, 'ee_position'):
+                jump = max(jump, float(np.linalg.norm(new.ee_position - eq.ee_position)))
+            eq = new
+        if jump > 0.005:  # the ramp snapped (fell to another branch): not quasi-static
+            snapped += 1
+            continue
+        uik._last = None
+        t0 = time.perf_counter()
+        result = uik.solve_position(eq.ee_position)
+        c_times.append(time.perf_counter() - t0)
+        c_codes[result.code] = c_codes.get(result.code, 0) + 1
+        c_errs.append(result.position_error)
+    rows.append(('underactuated IK, cold random goals (dL0 within +-15 mm)', len(c_times),
+                 *stats(c_times), f'codes {c_codes}, max error {max(c_errs):.1e} m; '
+                 f'atlas built once before: {atlas_time * 1e3:.0f} ms; {snapped} drawn goals '
+                 'skipped (their ramp snapped > 5 mm in a 1 mm step)'))
     # baseline: least_squares with finite differences on the same residual
     b_times, b_errs = [], []
     subset = goals[::max(1, len(goals) // 15)]
