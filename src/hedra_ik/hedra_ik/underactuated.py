@@ -424,3 +424,29 @@ def _tilt_only(rot):
     if s < 1e-15:
         return np.eye(3) if z[2] > 0 else np.diag([1.0, -1.0, -1.0])
     return kinematics.axis_angle_matrix(axis / s, angle)
+
+
+IK_CHOICES = ('force_density', 'underactuated')
+
+
+def solver_for(profile='paper_sim', overrides=None):
+    """
+    Return the IK a profile selects: its ``ik`` field (default ``force_density``).
+
+    ``ik: underactuated`` gives an :class:`UnderactuatedIK` (forward statics, passive
+    cables held at their as-built rest lengths: what the real prototype can do);
+    ``force_density`` the paper's :class:`IKSolver` (every cable's rest length is set).
+    Both answer ``solve_pose``, ``solve_position`` and ``solve_shape`` with an
+    :class:`IKResult` and have a ``model``.
+
+    :param profile: a profile name, YAML path or dict (anything ``load_profile`` takes)
+    :param overrides: profile field overrides (``ik`` may be one of them)
+    :raises ValueError: on an invalid profile or ``ik`` value, naming the field
+    """
+    from hedra_ik.profiles import load_profile
+    data = load_profile(profile, overrides)
+    choice = data.get('ik', 'force_density')
+    if choice not in IK_CHOICES:
+        raise ValueError(f'profile.ik: must be one of {IK_CHOICES}, got {choice!r}')
+    solver = IKSolver(data)
+    return UnderactuatedIK(solver) if choice == 'underactuated' else solver

@@ -131,3 +131,13 @@ def test_large_bend_goals_reached_and_settle_in_sim(uik, phi_deg, s_len):
         pytest.skip('hedra_sim is not importable: settle check not run')
     report = check_document(result.to_document(), as_built=True)
     assert report['ok'], report['reasons']
+
+
+def test_profile_selects_the_ik():
+    from hedra_ik.solver import IKSolver
+    from hedra_ik.underactuated import solver_for
+    assert type(solver_for('prototype')) is IKSolver  # default: force density
+    chosen = solver_for('prototype', {'ik': 'underactuated'})
+    assert isinstance(chosen, UnderactuatedIK) and chosen.model.name == 'prototype'
+    with pytest.raises(ValueError, match='profile.ik'):
+        solver_for('prototype', {'ik': 'magic'})
