@@ -504,6 +504,17 @@ class ForwardStatics:
         rhs = (result.actuator_jacobian.T * np.where(taut, self.act_k, 0.0))
         return np.linalg.solve(result.hessian, rhs)
 
+    def predict(self, result, act_l0_old, act_l0_new):
+        """
+        Return a first-order predicted start (rotations, positions) for new rest lengths.
+
+        ``xi = dxi/dL0 (L0_new - L0_old)`` applied to an equilibrium ``result``: a warm start
+        that usually saves Newton iterations when the rest lengths move a little.
+        """
+        change = np.asarray(act_l0_new, dtype=float) - np.asarray(act_l0_old, dtype=float)
+        step = self.rest_length_jacobian(result) @ change
+        return self._apply(result.rotations, result.positions, self._clip(step))
+
 
 def solution_rest_lengths(model, cable_rest_lengths, actuator_rest_lengths, result):
     """

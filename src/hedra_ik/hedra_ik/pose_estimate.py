@@ -58,6 +58,7 @@ class PoseEstimator:
             self.uik = UnderactuatedIK(profile, overrides, **fs_options)
         self.model = self.uik.model
         self.last = None
+        self._last_l0 = None
 
     def rest_lengths_from_joint_state(self, names, positions):
         """
@@ -77,19 +78,24 @@ class PoseEstimator:
     def reset(self):
         """Forget the warm start (the next estimate starts from the reference pose)."""
         self.last = None
+        self._last_l0 = None
 
     def estimate(self, actuator_rest_lengths):
         """
         Estimate body and end-effector poses for actuator rest lengths (m, model order).
 
-        Warm-started from the last estimate; when that fails, retried from the reference
-        configuration. A failure keeps the last good estimate as the warm start.
+        Warm-started from the last estimate moved to first order by the rest-length change
+        (:meth:`ForwardStatics.predict`), then from the last estimate itself, then from the
+        reference configuration. A failure keeps the last good estimate as the warm start.
         """
         start_time = time.perf_counter()
         l0 = np.asarray(actuator_rest_lengths, dtype=float).reshape(-1)
         starts = [self.uik.ik.reference.config]
         if self.last is not None:
             starts.insert(0, self.last)
+            if self._last_l0 is not None and np.all(np.isfinite(l0)) and \
+                    l0.shape == self._last_l0.shape:
+                starts.insert(0, self.uik.fs.predict(self.last, self._last_l0, l0))
         error = None
         for start in starts:
             try:
@@ -97,7 +103,7 @@ class PoseEstimator:
             except ForwardStaticsError as exc:
                 error = exc
                 continue
-            self.last = eq
+            self.last, self._last_l0 = eq, l0.copy()
             config = self.uik.equilibrium_configuration(eq)
             statics = self.uik.equilibrium_statics(eq, l0, config)
             result = IKResult('OK', '', eq.ee_position.tolist(), eq.ee_quat.tolist(),

@@ -156,7 +156,8 @@ class UnderactuatedIK:
                 predicted = cost - float(np.sum((res + jac @ step) ** 2))
                 trial = np.maximum(l0 + step, 0.2 * l0)
                 try:
-                    eq_t = self.fs.solve_vectors(self.passive_l0, trial, eq)
+                    eq_t = self.fs.solve_vectors(self.passive_l0, trial,
+                                                 self.fs.predict(eq, l0, trial))
                 except ForwardStaticsError:
                     radius *= 0.25
                     lam *= 10.0

@@ -159,3 +159,14 @@ def test_invalid_inputs(proto):
     with pytest.raises(ForwardStaticsError) as info:
         fs.solve({'nope': 0.1}, [0.28, 0.28, 0.28])
     assert info.value.code == INVALID_INPUT
+
+
+def test_first_order_prediction_is_a_closer_start(proto):
+    fs = ForwardStatics(proto.model)
+    act = proto.reference.statics.actuator_rest_lengths
+    old = fs.solve(None, act, proto.reference.config)
+    new_act = act + np.array([-0.003, 0.001, 0.0015])
+    new = fs.solve(None, new_act, old)
+    rot, pos = fs.predict(old, act, new_act)
+    assert np.abs(pos - new.positions).max() < 0.1 * np.abs(old.positions - new.positions).max()
+    assert fs.solve(None, new_act, (rot, pos)).iterations < new.iterations
