@@ -252,13 +252,15 @@ class UnderactuatedIK:
         patterns.append(-np.ones(3))
         ref = self.ik.reference.config
         for pattern in patterns:
-            eq = ref
+            eq, last_l0 = ref, None
             for i, s_len in enumerate(np.arange(0.001, self.atlas_reach + 1e-12, 0.001)):
                 l0 = self.reference_l0 + s_len * pattern
+                start = eq if last_l0 is None else self.fs.predict(eq, last_l0, l0)
                 try:
-                    new = self.fs.solve_vectors(self.passive_l0, l0, eq)
+                    new = self.fs.solve_vectors(self.passive_l0, l0, start)
                 except ForwardStaticsError:
                     break
+                last_l0 = l0
                 before = getattr(eq, 'ee_position', new.ee_position)
                 if np.linalg.norm(new.ee_position - before) > 0.01:
                     break  # snapped: the branch ends here
