@@ -170,3 +170,13 @@ def test_first_order_prediction_is_a_closer_start(proto):
     rot, pos = fs.predict(old, act, new_act)
     assert np.abs(pos - new.positions).max() < 0.1 * np.abs(old.positions - new.positions).max()
     assert fs.solve(None, new_act, (rot, pos)).iterations < new.iterations
+
+
+@pytest.mark.parametrize('bend_deg', [45.0, 90.0])
+def test_cold_start_from_upright_finds_a_far_bend(paper, bend_deg):
+    """The force-density rest lengths of a large bend, solved from the upright pose."""
+    result = paper.solve_shape(math.radians(bend_deg), 0.4, 0.0, 0.1)
+    doc = result.to_document()['solution']
+    eq = ForwardStatics(paper.model).solve(doc['rest_lengths'], doc['actuator_rest_lengths'],
+                                           paper.reference.config)
+    assert np.abs(eq.positions - result.config.positions).max() <= 1e-6
