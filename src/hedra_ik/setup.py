@@ -10,6 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('bin', ['scripts/hedra-ik']),
+        ('share/' + package_name + '/config', ['config/prototype_underactuated.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -22,6 +23,7 @@ setup(
         'console_scripts': [
             'hedra-ik = hedra_ik.cli:main',
             'ik_node = hedra_ik.ik_node:main',
+            'estimate_node = hedra_ik.estimate_node:main',
         ],
     },
 )

@@ -12,7 +12,7 @@ import math
 import os
 import sys
 
-from hedra_ik.solver import IKSolver
+from hedra_ik.underactuated import solver_for
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -40,7 +40,7 @@ def _make_solver(args, extra=None):
     overrides = _parse_overrides(args.set)
     overrides.update(extra or {})
     try:
-        return IKSolver(args.profile, overrides)
+        return solver_for(args.profile, overrides)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
 

@@ -25,7 +25,8 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from hedra_ik.profiles import FIELDS, flat_fields, load_profile
-from hedra_ik.solver import BASE_FRAME, IKSolver
+from hedra_ik.solver import BASE_FRAME
+from hedra_ik.underactuated import solver_for
 
 STATUS = {'OK': CableCommand.OK, 'UNREACHABLE': CableCommand.UNREACHABLE,
           'INFEASIBLE': CableCommand.INFEASIBLE, 'INVALID_GOAL': CableCommand.INVALID_GOAL,
@@ -137,7 +138,7 @@ class IKNode(Node):
                 self.declare_parameter(key, value, _descriptor(key))
         self.declare_parameter('gravity', list(base['gravity']), ParameterDescriptor(
             description='gravity vector in hedra_base, m/s^2'))
-        self._solver = IKSolver(self._profile_from({}))
+        self._solver = solver_for(self._profile_from({}))
         self.add_pre_set_parameters_callback(self._pre_set)
         self.add_on_set_parameters_callback(self._on_set)
         self._cmd_pub = self.create_publisher(CableCommand, '/hedra/cable_command', COMMAND_QOS)
@@ -152,7 +153,7 @@ class IKNode(Node):
 
     @property
     def solver(self):
-        """Return the current :class:`IKSolver` (swapped atomically on parameter changes)."""
+        """Return the current IK (the profile's ``ik``; swapped atomically on changes)."""
         return self._solver
 
     # ------------------------------------------------------------------ parameters
@@ -188,7 +189,7 @@ class IKNode(Node):
     def _on_set(self, params):
         changes = {p.name: p.value for p in params}
         try:
-            solver = IKSolver(self._profile_from(changes))
+            solver = solver_for(self._profile_from(changes))
         except (ValueError, RuntimeError, TypeError) as exc:
             reason = f'rejected: {exc}'
             self.get_logger().warning(f'parameter change {sorted(changes)} {reason}')
