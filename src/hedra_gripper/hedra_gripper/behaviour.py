@@ -18,22 +18,44 @@ Conventions follow ros2_control's gripper_action_controller:
 * ``allow_stalling``: a stall ends the goal SUCCEEDED with ``stalled`` true (an
   object is grasped); otherwise ABORTED.
 
-While closing, the command leads the measured aperture by at most
-``closing_lead`` (never past the goal), so that a blocked finger never leaves the
-motor's position loop with a large error (the board would latch a STALL fault
-after 500 ms of saturated output).  After a stall the command stays
-``hold_squeeze`` inside the stall aperture, which keeps squeezing the object, and
-while it holds an object the command backs off (opens at ``hold_backoff_speed``)
-whenever the low-passed tension exceeds the goal's ``max_effort``, and creeps back
-toward the squeeze when the tension falls below ``hold_release_fraction`` of it:
-``max_effort`` is respected by the behaviour itself, not only by the board's
-current limit.
+While closing, the command leads the measured aperture by ``closing_lead``
+(never past the goal), plus up to another ``closing_lead`` while the jaws move
+(speed x ``LEAD_HORIZON`` for the feedback delay), so that a blocked finger never
+leaves the motor's position loop with a large error (the board would latch a STALL fault
+after 500 ms of saturated output).  At a stall the board's position loop turns
+that lead into motor current (tension ~ lead), so the lead is the force command:
+whenever a new sample's tension is above ``stall_effort_fraction`` of
+``max_effort`` the lead is scaled down by limit / tension (and recovers at
+``LEAD_RECOVERY`` per second below it).  The jaws then stop advancing at about
+that tension instead of crushing the object up to the board's current limit (while
+force-limited the lead is taken from the innermost aperture seen, not from the
+measurement, or a soft object would push the jaws open and never stall); a goal
+whose lead had to be scaled counts as loaded for the stall check.
+
+After a stall the command stays where the closing left it (never more than
+``hold_squeeze`` inside the stall aperture), and while it holds an object a slow
+integral force loop keeps the low-passed tension between
+``hold_release_fraction`` x ``max_effort`` and ``max_effort``: outside that band
+the command moves at ``hold_gain`` x (the tension's distance from the band's
+middle), at most ``hold_backoff_speed``, and stops once the tension is back in
+it.  The gain is low on purpose: a board current limiter may toggle tick by tick
+(so single samples alias) and the samples arrive late on a loaded host; a fast
+bang-bang loop limit-cycles around the limit.
+``max_effort`` is respected by the behaviour itself; the board's current limit
+(sent with a margin above it) is only a backstop that is never reached at rest.
 
 States are numbered as ``hedra_msgs/GripperState.STATE_*``.
 """
 
 from dataclasses import dataclass
 import math
+
+# Per second: how fast the closing lead's force scale recovers toward 1 while the
+# tension is below the limit (the board's current limiter recovers at 2 /s too).
+LEAD_RECOVERY = 2.0
+# s: while the jaws close at speed v the lead grows by v x this (at most closing_lead more),
+# for the feedback delay of the driver chain; a blocked finger (v ~ 0) gets closing_lead only.
+LEAD_HORIZON = 0.1
 
 UNKNOWN = 0
 OPEN = 1
@@ -66,6 +88,7 @@ class BehaviourConfig:
     hold_squeeze: float = 0.0015             # m of aperture inside the stall point
     hold_backoff_speed: float = 0.01         # m/s of aperture while over max_effort
     hold_release_fraction: float = 0.8       # of max_effort: below it, squeeze again
+    hold_gain: float = 3.0e-4                # m/s of aperture per N, hold force loop
     effort_time_constant: float = 0.05       # s, low-pass of the tension while holding
     goal_timeout: float = 10.0               # s
     velocity_time_constant: float = 0.03     # s, low-pass of the aperture speed
@@ -76,7 +99,7 @@ class BehaviourConfig:
         """Raise ValueError on a negative or inconsistent setting."""
         for name in ('goal_tolerance', 'stall_velocity_threshold', 'stall_timeout',
                      'stall_effort_threshold', 'closing_lead', 'hold_squeeze',
-                     'hold_backoff_speed', 'effort_time_constant',
+                     'hold_backoff_speed', 'hold_gain', 'effort_time_constant',
                      'goal_timeout', 'velocity_time_constant'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -98,6 +121,7 @@ class Measurement:
     effort: float            # N, cable tension (may be NaN when not ok)
     ok: bool = True          # driver enabled, no fault, data fresh
     reason: str = ''         # why not ok
+    age: float = 0.0         # s the sample is old when the command is computed
 
 
 @dataclass
@@ -151,6 +175,8 @@ class GraspBehaviour:
         self._reached = False
         self._hold = None           # (squeeze command, max_effort) while holding an object
         self._effort = 0.0          # low-passed tension
+        self._lead_scale = 1.0      # force scale of the closing lead (module docstring)
+        self._anchor = None         # innermost aperture while force-limited (this goal)
 
     # -- goals -----------------------------------------------------------------------
     @property
@@ -177,6 +203,8 @@ class GraspBehaviour:
         self._stall_since = None
         self._stalled = False
         self._reached = False
+        self._lead_scale = 1.0
+        self._anchor = None
         return previous
 
     def cancel(self, t):
@@ -211,13 +239,25 @@ class GraspBehaviour:
 
     def _step_hold(self, m):
         """Keep the squeeze on a held object within max_effort (module docstring)."""
+        cfg = self.config
         squeeze, max_effort = self._hold
         dt = min(self._dt, 0.1)  # a gap in the data is not a licence to jump
-        if self._effort > max_effort:
-            self._command = min(self._command + self.config.hold_backoff_speed * dt,
-                                self.config.open_aperture)
-        elif self._effort < self.config.hold_release_fraction * max_effort:
-            self._command = max(self._command - self.config.hold_backoff_speed * dt, squeeze)
+        low = cfg.hold_release_fraction * max_effort
+        if low <= self._effort <= max_effort:
+            return  # in the band: hold still
+        error = self._effort - 0.5 * (low + max_effort)  # outside: head for the middle
+        rate = max(-cfg.hold_backoff_speed, min(cfg.hold_backoff_speed, cfg.hold_gain * error))
+        self._command = min(max(self._command + rate * dt, squeeze), cfg.open_aperture)
+
+    def _scale_lead(self, m, max_effort):
+        """Scale the closing lead down while the tension is above the limit (docstring)."""
+        if self._dt <= 0.0:
+            return  # not a new sample
+        limit = self.config.stall_effort_fraction * max_effort
+        if m.effort > limit:
+            self._lead_scale *= limit / m.effort
+        else:
+            self._lead_scale = min(1.0, self._lead_scale + LEAD_RECOVERY * min(self._dt, 0.1))
 
     def _step_goal(self, m):
         cfg = self.config
@@ -239,11 +279,15 @@ class GraspBehaviour:
                 f'(aperture {m.aperture * 1e3:.1f} mm, goal {target * 1e3:.1f} mm)')
             self.state = self._idle_state()
             return result
+        if closing:
+            self._scale_lead(m, max_effort)
         if closing and self._stall_detected(m, max_effort):
             self._stalled = True
             if cfg.allow_stalling:
-                self._command = max(target, m.aperture - cfg.hold_squeeze)
-                self._hold = (self._command, max_effort)
+                squeeze = max(target, m.aperture - cfg.hold_squeeze)
+                previous = self._command if math.isfinite(self._command) else m.aperture
+                self._command = min(max(previous, squeeze), cfg.open_aperture)
+                self._hold = (squeeze, max_effort)
                 self._had_object = True
                 result = self._finish(SUCCEEDED, '')
             else:
@@ -255,7 +299,21 @@ class GraspBehaviour:
             return result
         if closing:
             self.state = CLOSING
-            self._command = max(target, m.aperture - cfg.closing_lead)
+            # The lead is meant relative to where the jaws are now, not to where they were
+            # when sampled: on a loaded host the samples come late, and a lead on the stale
+            # aperture alone lets the approach go stop-and-go at about lead / delay, with
+            # stops of near-zero speed and current spikes that look like a stall.
+            horizon = min(max(m.age, LEAD_HORIZON), 0.5)
+            ahead = min(cfg.closing_lead, max(0.0, -self._velocity * horizon))
+            base = m.aperture - ahead
+            if self._lead_scale < 1.0:
+                # Force-limited: lead from the innermost aperture seen since the limit was
+                # first reached, so that a soft object pushing the jaws back open is not
+                # followed outward (that gives way to it and never stalls).
+                self._anchor = m.aperture if self._anchor is None else min(self._anchor,
+                                                                           m.aperture)
+                base = self._anchor
+            self._command = max(target, base - self._lead_scale * cfg.closing_lead)
         else:
             self.state = OPENING
             self._command = target
@@ -263,8 +321,11 @@ class GraspBehaviour:
 
     def _stall_detected(self, m, max_effort):
         cfg = self.config
-        loaded = (m.effort - self._free_tension(m.aperture) >= cfg.stall_effort_threshold
-                  or m.effort >= cfg.stall_effort_fraction * max_effort)
+        # The spring criterion on the low-passed tension: single samples of a moving motor
+        # carry acceleration current spikes of several N.
+        loaded = (self._effort - self._free_tension(m.aperture) >= cfg.stall_effort_threshold
+                  or m.effort >= cfg.stall_effort_fraction * max_effort
+                  or self._lead_scale < 1.0)
         if abs(self._velocity) < cfg.stall_velocity_threshold and loaded:
             if self._stall_since is None:
                 self._stall_since = m.t

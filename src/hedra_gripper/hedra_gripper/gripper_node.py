@@ -60,8 +60,8 @@ FLOAT_PARAMETERS = {
     'closing_lead': (0.0015, 'm of aperture the command leads the measurement while '
                      'closing', (0.0, 0.02)),
     'hold_squeeze': (0.0015, 'm of aperture commanded inside the stall point', (0.0, 0.02)),
-    'hold_backoff_speed': (0.01, 'm/s of aperture the hold opens at while the tension is '
-                           'above max_effort', (0.0, 0.5)),
+    'hold_backoff_speed': (0.01, 'm/s of aperture: the fastest the hold loop moves the '
+                           'command', (0.0, 0.5)),
     'hold_release_fraction': (0.8, 'fraction of max_effort below which the hold squeezes '
                               'again', (0.0, 0.99)),
     'effort_time_constant': (0.05, 's, low-pass of the tension while holding', (0.0, 1.0)),
@@ -134,6 +134,8 @@ class GripperNode(Node):
         self._fed_seq = 0        # last sample fed to the behaviour
         self._sent = None        # last aperture commanded
         self._board = None       # (t, BoardStatus)
+        self._uptimes = {}       # header stamp -> board uptime (ms) of recent board statuses
+        self._fed_uptime = None  # board uptime of the last sample fed to the behaviour
         self._output = None
         self._max_effort = p('default_max_effort')
 
@@ -228,8 +230,13 @@ class GripperNode(Node):
             self._joint_seq += 1
 
     def _on_board_status(self, msg):
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         with self._lock:
             self._board = (self._now(), msg)
+            if msg.board_uptime > 0 and stamp > 0.0:
+                self._uptimes[stamp] = msg.board_uptime
+                while len(self._uptimes) > 50:
+                    del self._uptimes[next(iter(self._uptimes))]
 
     def _now(self):
         return self.get_clock().now().nanoseconds * 1e-9
@@ -274,6 +281,16 @@ class GripperNode(Node):
             if ok and self._joint_seq == self._fed_seq:
                 return  # no new sample: a repeated one would read as zero speed
             self._fed_seq = self._joint_seq
+            # hedra_driver publishes joint states on a timer from its latest board STATUS,
+            # stamped at publishing; when the board exchange falls behind (loaded host) the
+            # same STATUS goes out again under a new stamp.  Its BoardStatus twin carries the
+            # same stamp and the board's uptime: a sample of an uptime already fed is a
+            # repeat, and fed as new it would read as zero speed (a false stall).
+            uptime = self._uptimes.get(self._joint[1]) if self._joint is not None else None
+            if ok and uptime is not None and uptime == self._fed_uptime:
+                return
+            if uptime is not None:
+                self._fed_uptime = uptime
             if self._joint is None:
                 t, aperture, effort = now, math.nan, math.nan
             else:
@@ -281,7 +298,8 @@ class GripperNode(Node):
                 aperture = self._aperture_of_position(self._joint[2])
                 effort = self._joint[3] if math.isfinite(self._joint[3]) else 0.0
             was_active = self.behaviour.active
-            out = self.behaviour.update(Measurement(t, aperture, effort, ok, reason))
+            age = max(0.0, now - t) if ok else 0.0
+            out = self.behaviour.update(Measurement(t, aperture, effort, ok, reason, age))
             self._output = out
             if out.result is not None and self._running_key is not None:
                 self._results[self._running_key] = out.result

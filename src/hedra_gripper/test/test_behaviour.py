@@ -49,8 +49,11 @@ def test_close_on_nothing_reaches_goal_and_holds():
     aps = ramp(0.045, 0.0, 0.06)
     outs = trace(b, 0.02, aps, [free_tension(a) for a in aps])
     assert outs[1].state == bh.CLOSING
-    # the command leads the measurement by closing_lead, never past the goal
-    assert outs[1].command == pytest.approx(outs[1].position - 0.0015)
+    # the command leads the measurement by closing_lead (at rest), never past the goal,
+    # and by at most another closing_lead while the jaws move (feedback delay)
+    assert outs[0].command == pytest.approx(outs[0].position - 0.0015)
+    assert all(o.position - 0.003 - 1e-12 <= o.command < o.position - 0.0015 + 1e-12
+               for o in outs[1:] if o.state == bh.CLOSING and o.command > 0.0)
     i, res = first_result(outs)
     assert res.outcome == bh.SUCCEEDED and res.reached_goal and not res.stalled
     assert res.position <= 0.002
@@ -187,12 +190,15 @@ def test_hold_backs_off_above_max_effort_and_squeezes_again_below():
     assert res.stalled
     squeeze = outs[i].command
     over = trace(b, 0.61, [0.030] * 20, [9.0] * 20)  # the board overshoots: back off
-    assert over[-1].command == pytest.approx(squeeze + 20 * DT * 0.01)
+    rate = min(0.01, b.config.hold_gain * (9.0 - 0.9 * 6.0))  # toward the band's middle
+    assert over[-1].command == pytest.approx(squeeze + 20 * DT * rate)
     assert all(o.state == bh.STALLED for o in over)
     mid = trace(b, 0.81, [0.030] * 20, [5.5] * 20)   # within the band: hold still
     assert mid[-1].command == pytest.approx(over[-1].command)
     under = trace(b, 1.01, [0.030] * 200, [2.0] * 200)  # too little: squeeze back
-    assert under[-1].command == pytest.approx(squeeze)
+    # back in, but never more than hold_squeeze inside the stall point
+    assert under[-1].command == pytest.approx(0.030 - b.config.hold_squeeze)
+    assert under[-1].command <= squeeze
     fault = trace(b, 3.01, [0.030], [2.0], ok=False, reason='x')[0]
     assert math.isnan(fault.command)
     assert math.isnan(trace(b, 3.02, [0.030] * 5, [2.0] * 5)[-1].command)  # no re-squeeze
