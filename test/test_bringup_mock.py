@@ -8,7 +8,6 @@ the actuators sit at the rest lengths the IK commanded; then SIGINT must stop it
 few seconds with exit code 0 and no child left running.
 """
 
-import math
 import os
 import select
 import signal
@@ -79,12 +78,18 @@ def running(pid):
         return False
 
 
-def bend_goal(bend_deg, direction_deg):
-    """Return a PoseStamped of a constant-curvature bend of the prototype."""
-    from hedra_ik.kinematics import matrix_to_quat, shape_configuration
-    from hedra_ik.model import RobotModel
-    config = shape_configuration(RobotModel.from_profile('prototype'),
-                                 math.radians(bend_deg), math.radians(direction_deg))
+def bend_goal(wind_in):
+    """
+    Return a PoseStamped the prototype can hold: actuator a1 wound in by ``wind_in`` m.
+
+    The prototype's IK is the underactuated one (passive cables as built), which calls a
+    pose OK only when three cables can reach it; the goal is the forward-statics
+    equilibrium of the reference rest lengths with a1 shortened (a bend).
+    """
+    from hedra_ik.kinematics import matrix_to_quat
+    from hedra_ik.underactuated import UnderactuatedIK
+    uik = UnderactuatedIK('prototype')
+    config = uik.equilibrium(uik.reference_l0 + [0.0, -wind_in, 0.0], uik.ik.reference.config)
     msg = PoseStamped()
     msg.header.frame_id = 'hedra_base'
     p, q = config.ee_position, matrix_to_quat(config.ee_rotation)
@@ -114,7 +119,7 @@ def test_bringup_serves_a_goal_on_the_mock_board_and_stops_cleanly(ros, tmp_path
         goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', COMMAND_QOS)
         assert spin_until(executor, lambda: joints and goal_pub.get_subscription_count(), 30)
         start = dict(zip(joints[-1].name, joints[-1].position))
-        goal = bend_goal(30.0, 90.0)
+        goal = bend_goal(0.0055)
         state = {'next': 0.0}
 
         def at_target():

@@ -10,7 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('bin', ['scripts/hedra-ik']),
-        ('share/' + package_name + '/config', ['config/prototype_underactuated.yaml']),
+        ('share/' + package_name + '/config', ['config/prototype_force_density.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -5,9 +5,9 @@
 # node, every parameter the node declares.  SI units (m, kg, N, N/m, rad, s, A, Hz).
 # Sources: "spec" = shared/spec/hedra-model.md (profile table), "paper" = the HEDRA paper,
 # "ik"/"driver"/"gripper" = the default of that package's code, "bringup" = chosen here.
-# Honest limit: the force-density IK sets every cable's rest length, but this robot can
-# only change a0 a1 a2; a goal it can really hold needs the forward-statics IK (a later
-# issue).  The IK's actuator rest lengths are followed as they are.
+# The built-in hedra_ik profile "prototype" selects the underactuated (forward-statics) IK:
+# only a0 a1 a2 move, the passive cables keep their as-built rest lengths, and a pose goal
+# three cables cannot reach (e.g. an independent twist) is UNREACHABLE and moves nothing.
 # Loaded by hedra-bringup and launch/hedra.launch.py; test/test_profiles.py checks the keys.
 
 ik_node:

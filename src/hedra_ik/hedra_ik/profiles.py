@@ -4,6 +4,10 @@ Robot profiles: the spec's built-in defaults, YAML loading, overrides and valida
 A profile is a plain dict. Angles are radians, lengths metres, SI everywhere. Nested
 sections (``limits``, ``tolerances``) may also be set with dotted keys
 (``limits.max_bend``) in overrides, YAML files and ROS parameters.
+
+``ik`` picks the IK (:func:`hedra_ik.underactuated.solver_for`): ``force_density`` (the
+paper's QP, every cable's rest length set; ``paper_sim``) or ``underactuated`` (forward
+statics, only the actuators move, passive cables as built; ``prototype``).
 """
 
 import copy
@@ -48,6 +52,7 @@ PROFILES = {
         'body_mass': 0.1,
         'payload_mass': 0.0,
         'actuation': 'every_cable',
+        'ik': 'force_density',
     }),
     'prototype': dict(copy.deepcopy(_COMMON), **{
         'name': 'prototype',
@@ -59,6 +64,9 @@ PROFILES = {
         'body_mass': 0.014,
         'payload_mass': 0.54,
         'actuation': 'prototype',
+        # only a0 a1 a2 can move on the real robot: the forward-statics IK (passive cables
+        # at their as-built rest lengths); ``ik: force_density`` for the paper's QP IK
+        'ik': 'underactuated',
     }),
 }
 

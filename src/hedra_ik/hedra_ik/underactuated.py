@@ -434,11 +434,14 @@ IK_CHOICES = ('force_density', 'underactuated')
 
 def solver_for(profile='paper_sim', overrides=None):
     """
-    Return the IK a profile selects: its ``ik`` field (default ``force_density``).
+    Return the IK a profile selects: its ``ik`` field.
 
-    ``ik: underactuated`` gives an :class:`UnderactuatedIK` (forward statics, passive
-    cables held at their as-built rest lengths: what the real prototype can do);
-    ``force_density`` the paper's :class:`IKSolver` (every cable's rest length is set).
+    ``ik: underactuated`` (the built-in ``prototype``) gives an :class:`UnderactuatedIK`
+    (forward statics, passive cables held at their as-built rest lengths: what the real
+    prototype can do); ``force_density`` (``paper_sim``, and any profile without the field)
+    the paper's :class:`IKSolver` (every cable's rest length is set). A YAML file or dict
+    inherits the field from its ``base`` and may override it (``ik: force_density`` in
+    ``config/prototype_force_density.yaml``).
     Both answer ``solve_pose``, ``solve_position`` and ``solve_shape`` with an
     :class:`IKResult` and have a ``model``.
 

@@ -26,10 +26,21 @@ def test_solve_pose_json():
 
 
 def test_solve_shape_table():
-    code, text = run(['solve', '--profile', 'prototype', '--bend-deg', '30',
-                      '--bend-dir-deg', '45', '--twist-deg', '5', '--contract', '0.1'])
+    code, text = run(['solve', '--profile', 'prototype', '--set', 'ik=force_density',
+                      '--bend-deg', '30', '--bend-dir-deg', '45', '--twist-deg', '5',
+                      '--contract', '0.1'])
     assert code == 0
     assert 'status: OK' in text and 'bend 30.00 deg toward 45.00 deg' in text
+    assert 'j4_v5' in text and 'tension N' in text and 'a2' in text
+
+
+def test_solve_shape_table_prototype_underactuated():
+    """The built-in prototype's IK is the underactuated one: a twisted shape is UNREACHABLE."""
+    code, text = run(['solve', '--profile', 'prototype', '--bend-deg', '10',
+                      '--bend-dir-deg', '45', '--twist-deg', '5'])
+    assert code == 3
+    assert 'status: UNREACHABLE' in text and 'twist' in text
+    # the nearest reachable pose: its cables (passive as built) and actuators
     assert 'j4_v5' in text and 'tension N' in text and 'a2' in text
 
 

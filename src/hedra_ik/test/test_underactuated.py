@@ -136,8 +136,10 @@ def test_large_bend_goals_reached_and_settle_in_sim(uik, phi_deg, s_len):
 def test_profile_selects_the_ik():
     from hedra_ik.solver import IKSolver
     from hedra_ik.underactuated import solver_for
-    assert type(solver_for('prototype')) is IKSolver  # default: force density
-    chosen = solver_for('prototype', {'ik': 'underactuated'})
+    chosen = solver_for('prototype')  # the built-in prototype: underactuated
     assert isinstance(chosen, UnderactuatedIK) and chosen.model.name == 'prototype'
+    assert type(solver_for('paper_sim')) is IKSolver
+    assert type(solver_for('prototype', {'ik': 'force_density'})) is IKSolver
+    assert type(solver_for({'base': 'prototype', 'ik': 'force_density'})) is IKSolver
     with pytest.raises(ValueError, match='profile.ik'):
         solver_for('prototype', {'ik': 'magic'})

@@ -1,4 +1,4 @@
-"""The profile's ``ik: underactuated`` reaches the CLI and ik_node unchanged in their use."""
+"""The profile's ``ik`` (prototype: underactuated) reaches the CLI and ik_node transparently."""
 
 import io
 import json
@@ -19,7 +19,7 @@ from hedra_ik.ik_node import IKNode
 from hedra_ik.underactuated import UnderactuatedIK
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-PROFILE = os.path.join(HERE, '..', 'config', 'prototype_underactuated.yaml')
+FORCE_DENSITY = os.path.join(HERE, '..', 'config', 'prototype_force_density.yaml')
 DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', 100 + os.getpid() % 100))
 
 
@@ -38,8 +38,8 @@ def _as_built_kept(doc):
                 cable['as_built_rest_length'], abs=1e-12)
 
 
-@pytest.mark.parametrize('how', [['--profile', PROFILE],
-                                 ['--profile', 'prototype', '--set', 'ik=underactuated']])
+@pytest.mark.parametrize('how', [['--profile', 'prototype'],
+                                 ['--profile', FORCE_DENSITY, '--set', 'ik=underactuated']])
 def test_cli_solves_with_the_underactuated_ik(goal, how):
     out = io.StringIO()
     code = main(['solve', *how, '--position', *map(str, goal), '--json'], out=out)
@@ -54,7 +54,8 @@ def test_ik_node_uses_the_profile_ik(goal):
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=DOMAIN)
     executor = SingleThreadedExecutor(context=context)
-    node = IKNode(context=context, parameter_overrides=[Parameter('profile', value=PROFILE)])
+    node = IKNode(context=context,
+                  parameter_overrides=[Parameter('profile', value='prototype')])
     peer = rclpy.create_node('select_test_peer', context=context)
     commands = []
     peer.create_subscription(CableCommand, '/hedra/cable_command', commands.append, 10)
@@ -84,9 +85,10 @@ def test_ik_node_uses_the_profile_ik(goal):
         built = node.solver.model.as_built_rest_lengths
         rest = dict(zip(cmd.cable_names, cmd.cable_rest_lengths))
         assert all(rest[n] == pytest.approx(v, abs=1e-12) for n, v in built.items())
-        # switching back to the built-in profile gives the force-density IK again
-        assert node.set_parameters([Parameter('profile', value='prototype')])[0].successful
+        # a profile with ik: force_density gives the paper's QP IK
+        assert node.set_parameters([Parameter('profile', value=FORCE_DENSITY)])[0].successful
         assert not isinstance(node.solver, UnderactuatedIK)
+        assert node.solver.model.name == 'prototype'
     finally:
         executor.shutdown()
         peer.destroy_node()
