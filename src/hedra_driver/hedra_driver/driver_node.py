@@ -35,6 +35,10 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE)
 
+# Requests written whose replies are still due: a command is written at once below this, else
+# the next cycle sends it (at 115200 baud a STATUS takes 4.8 ms: this bounds the reply backlog).
+MAX_IN_FLIGHT = 2
+
 LINK_STATES = {CONNECTED: BoardStatus.LINK_CONNECTED, CONNECTING: BoardStatus.LINK_CONNECTING}
 
 
@@ -103,6 +107,7 @@ class DriverNode(LifecycleNode):
         self.speed_limits: Dict[int, float] = {}  # motor -> counts/s
         self.current_limits: Dict[int, int] = {}  # motor -> mA
         self._last_cycle: Optional[float] = None
+        self._checked_status: Optional[p.Status] = None  # last STATUS given to _check_status
         self.status_pub = self.joint_pub = self.diag_pub = None
         self.lost_at: Optional[float] = None
 
@@ -291,7 +296,7 @@ class DriverNode(LifecycleNode):
     # ------------------------------------------------------------------ the cycle
 
     def _cycle(self) -> None:
-        """Timer: reconnect, or one board exchange unless a command just caused one."""
+        """Timer: reconnect, or process replies and send one request unless one just went."""
         if self.link is None:
             return
         if not self.link.connected:
@@ -301,33 +306,53 @@ class DriverNode(LifecycleNode):
                         f'reconnected to {self.link.port} (reconnect {self.link.reconnects}); '
                         'motors disabled until ~/enable and a new command')
             return
+        if not self._service_link():
+            return
         if self._last_cycle is not None and \
                 self._now() - self._last_cycle < 0.5 / self.param('cycle_rate'):
             return  # a command was sent moments ago: keep the link at about cycle_rate
-        self._exchange()
+        if self.link.in_flight >= MAX_IN_FLIGHT:
+            return  # replies are late; check() declares the loss if they stay away
+        self._send_cycle()
 
     def _send_now(self) -> None:
-        """After an accepted command: send it at once unless the link was just used."""
-        if self.link is not None and self.link.connected and (
-                self._last_cycle is None or
-                self._now() - self._last_cycle >= 0.5 / self.param('cycle_rate')):
-            self._exchange()
+        """After an accepted command: write its targets at once (split-phase, no wait)."""
+        if self.link is None or not self.link.connected or not self._service_link():
+            return
+        if not self.safety.may_move or self.link.in_flight >= MAX_IN_FLIGHT:
+            return  # the next cycle sends the goals (MAX_IN_FLIGHT bounds the reply backlog)
+        self._send_cycle()
 
-    def _exchange(self) -> None:
-        """One request/reply: SET_TARGETS while moving, else GET_STATUS."""
+    def _service_link(self) -> bool:
+        """Expire requests, handle replies that arrived (NACK, faults); False if lost."""
+        link = self.link
+        try:
+            link.check()
+        except LinkError as exc:
+            self._on_link_lost(str(exc))
+            return False
+        for request, reply in link.take_completed():
+            if request.TYPE == p.SET_TARGETS and isinstance(reply, p.Nack):
+                self._on_targets_nack(reply)
+        st = link.last_status
+        if st is not None and st is not self._checked_status:
+            self._checked_status = st
+            self._check_status(st)
+        return self.link is not None and self.link.connected
+
+    def _send_cycle(self) -> None:
+        """Write one request without waiting: SET_TARGETS while moving, else GET_STATUS."""
         now = self._now()
         dt = 0.0 if self._last_cycle is None else min(0.1, max(0.0, now - self._last_cycle))
         self._last_cycle = now
+        link = self.link
         try:
             if not self.safety.motors_on and self._board_has_enabled_motor():
-                self.link.request(p.Disable((1 << self.link.hello.motor_count) - 1))
-            if self.safety.may_move and self.goals:
-                reply = self.link.request(self._targets_frame(dt))
-                if isinstance(reply, p.Nack):
-                    self._on_targets_nack(reply)
+                link.send(p.Disable((1 << link.hello.motor_count) - 1))
+            if self.safety.may_move and self.goals and link.last_status is not None:
+                link.send(self._targets_frame(dt))
             else:
-                self.link.request(p.GetStatus())
-            self._check_status(self.link.last_status)
+                link.send(p.GetStatus())
         except LinkError as exc:
             self._on_link_lost(str(exc))
 
@@ -383,7 +408,7 @@ class DriverNode(LifecycleNode):
             self.safety.board_fault('; '.join(reasons))
         if not self.safety.motors_on and any(m.enabled for m in st.motors):
             try:
-                self.link.request(p.Disable((1 << len(st.motors)) - 1))
+                self.link.send(p.Disable((1 << len(st.motors)) - 1))
             except LinkError as exc:
                 self._on_link_lost(str(exc))
 

@@ -1,24 +1,37 @@
 """
 Serial link to a protocol v1 board over pyserial (plain Python, no rclpy).
 
-:class:`SerialLink` owns the port.  Every call is bounded in time so that a ROS node can
-call it from executor timers:
+:class:`SerialLink` owns the port.  Reads are split from writes:
 
+- A reader thread (started by the handshake, joined when the port closes) owns every read:
+  it parses the byte stream, matches each reply to its request by SEQ, keeps the newest
+  STATUS (:attr:`SerialLink.last_status`) and records a fatal condition (read error, board
+  reset, garbled or mismatched reply) for the owner to act on.  It never writes and never
+  closes the port.
+- The owner (one thread at a time: a ROS node's executor callbacks) writes.
+  :meth:`SerialLink.send` writes one request and returns at once (split-phase: the reply is
+  matched later by the reader; :meth:`SerialLink.take_completed` hands back the replies of
+  sent requests, :meth:`SerialLink.check` expires unanswered ones and declares the link lost
+  when nothing has answered for ``timeout · (retries + 1)``).  :meth:`SerialLink.request`
+  writes and waits for the reply, at most ``timeout`` per attempt and ``retries`` extra
+  attempts.  A NACK is returned, not raised.
 - :meth:`SerialLink.poll` advances the connection: open the port (a failed open schedules
   the next attempt with exponential backoff), wait out the settle delay without blocking
   (boards that reset on DTR need ~2 s), then handshake (HELLO_REQ, protocol version check,
   GET_STATUS).  It returns True on the call that completes a handshake.
-- :meth:`SerialLink.request` sends one request and waits for the reply with the same SEQ,
-  at most ``timeout`` per attempt and ``retries`` extra attempts.  A request that gets no
-  reply after its retries, an I/O error, a board reset (``uptime_ms`` going backwards or an
-  unsolicited HELLO) or a garbled reply closes the link and raises :class:`LinkLost`; the
-  next ``poll`` reconnects after the backoff.  A NACK is returned, not raised.
+
+Every call is bounded in time.  Loss (no reply after the retries, an I/O error, a board reset
+- ``uptime_ms`` going backwards or an unsolicited HELLO - or a garbled reply) closes the link
+and raises :class:`LinkLost`; the next ``poll`` reconnects after the backoff.  State shared
+with the reader thread is guarded by one lock.
 
 The host numbers requests 1 ... 255 and skips 0 (the SEQ of the board's boot HELLO).
 """
 
+from collections import deque, OrderedDict
+import threading
 import time
-from typing import Callable, Optional
+from typing import Callable, Deque, List, Optional, Tuple
 
 from hedra_driver import protocol as p
 import serial
@@ -26,6 +39,8 @@ import serial
 DISCONNECTED = 'DISCONNECTED'
 CONNECTING = 'CONNECTING'
 CONNECTED = 'CONNECTED'
+
+READ_TIMEOUT = 0.05  # the reader thread's read timeout, s (a stop also cancels the read)
 
 
 class LinkError(Exception):
@@ -40,8 +55,22 @@ class ProtocolMismatch(LinkError):
     """The board speaks another protocol version."""
 
 
+class _Pending:
+    """One request on the wire, waiting for its reply."""
+
+    __slots__ = ('seq', 'msg', 'sent_at', 'waited', 'event', 'reply')
+
+    def __init__(self, seq: int, msg: p.Message, waited: bool):
+        self.seq = seq
+        self.msg = msg
+        self.sent_at = 0.0
+        self.waited = waited  # a request() caller waits for it (and expires it itself)
+        self.event = threading.Event()
+        self.reply: Optional[p.Message] = None
+
+
 class SerialLink:
-    """Request/reply link with handshake, retries, timeouts, reconnect and counters."""
+    """Split-phase request/reply link with handshake, retries, reconnect and counters."""
 
     def __init__(self, port: str, baud: int = 115200, timeout: float = 0.04,
                  retries: int = 2, settle_delay: float = 0.0, backoff_initial: float = 0.1,
@@ -86,6 +115,14 @@ class SerialLink:
         self.board_resets = 0
         self.lost_count = 0
         self.on_write: Optional[Callable[[bytes, float], None]] = None  # for benchmarks
+        # Shared with the reader thread, guarded by _lock.
+        self._lock = threading.Lock()
+        self._pending: 'OrderedDict[int, _Pending]' = OrderedDict()
+        self._completed: Deque[Tuple[p.Message, p.Message]] = deque(maxlen=64)
+        self._fault: Optional[str] = None
+        self._unanswered_since: Optional[float] = None
+        self._reader: Optional[threading.Thread] = None
+        self._stop_reader_event = threading.Event()
 
     # ------------------------------------------------------------------ counters
 
@@ -99,6 +136,12 @@ class SerialLink:
         """Handshake done and no loss since."""
         return self.state == CONNECTED
 
+    @property
+    def in_flight(self) -> int:
+        """Count the requests written whose reply has not arrived (nor expired)."""
+        with self._lock:
+            return len(self._pending)
+
     # ------------------------------------------------------------------ connection
 
     def poll(self) -> bool:
@@ -110,7 +153,7 @@ class SerialLink:
             if now < self.next_attempt:
                 return False
             try:
-                self.ser = self.serial_factory(self.port, self.baud, timeout=self.timeout,
+                self.ser = self.serial_factory(self.port, self.baud, timeout=READ_TIMEOUT,
                                                write_timeout=max(0.1, self.timeout))
             except (serial.SerialException, OSError, ValueError) as exc:
                 self._failed(f'cannot open {self.port}: {exc}')
@@ -151,12 +194,20 @@ class SerialLink:
             time.sleep(max(0.001, min(deadline, wake) - now))
 
     def _handshake(self) -> None:
+        self._stop_reader()
         self.parser = p.FrameParser()
         try:
             self.ser.reset_input_buffer()
         except (serial.SerialException, OSError) as exc:
             raise LinkLost(str(exc)) from exc
-        hello = self._exchange(p.HelloReq(), expect_hello=True)
+        with self._lock:
+            self._fault = None
+            self._pending.clear()
+            self._completed.clear()
+            self._unanswered_since = None
+            self.last_status = None
+        self._start_reader()
+        hello = self._transact(p.HelloReq())
         if not isinstance(hello, p.Hello):
             raise LinkLost(f'expected HELLO, got {hello}')
         if hello.protocol != self.protocol_version:
@@ -165,11 +216,9 @@ class SerialLink:
                 f'this driver needs {self.protocol_version}; refusing it')
         self.hello = hello
         self.parser.max_payload = max(11, 8 + 10 * hello.motor_count)
-        self.last_status = None
-        status = self._exchange(p.GetStatus())
+        status = self._transact(p.GetStatus())
         if not isinstance(status, p.Status):
             raise LinkLost(f'expected STATUS, got {status}')
-        self._check_status(status)
 
     def _failed(self, why: str) -> None:
         self._close_port()
@@ -193,99 +242,221 @@ class SerialLink:
         self.backoff = self.backoff_initial
 
     def _close_port(self) -> None:
+        self._stop_reader()
         if self.ser is not None:
             try:
                 self.ser.close()
             except (serial.SerialException, OSError):
                 pass
         self.ser = None
+        with self._lock:
+            for entry in self._pending.values():
+                entry.event.set()
+            self._pending.clear()
+            self._unanswered_since = None
+
+    # ------------------------------------------------------------------ reader thread
+
+    def _start_reader(self) -> None:
+        self._stop_reader_event = threading.Event()
+        self._reader = threading.Thread(
+            target=self._read_loop, args=(self.ser, self._stop_reader_event),
+            name=f'hedra-link-reader {self.port}', daemon=True)
+        self._reader.start()
+
+    def _stop_reader(self) -> None:
+        reader = self._reader
+        if reader is None:
+            return
+        self._stop_reader_event.set()
+        cancel = getattr(self.ser, 'cancel_read', None)
+        if cancel is not None:
+            try:
+                cancel()
+            except (serial.SerialException, OSError, AttributeError, TypeError):
+                pass
+        if reader is not threading.current_thread():
+            reader.join(timeout=2.0)
+        self._reader = None
+
+    def _read_loop(self, ser, stop: threading.Event) -> None:
+        """Reader thread: read, parse and dispatch until stopped or the port fails."""
+        while not stop.is_set():
+            try:
+                data = ser.read(max(1, ser.in_waiting))
+            except Exception as exc:  # noqa: B902 - any failure of the port is a link loss
+                if not stop.is_set():
+                    self._set_fault(f'read failed: {exc}')
+                return
+            if not data or stop.is_set():
+                continue
+            now = self.clock()
+            with self._lock:
+                if self._fault is not None:
+                    continue  # the owner closes the link; ignore what still arrives
+                for frame in self.parser.feed(data):
+                    self.frames_received += 1
+                    self._dispatch(frame, now)
+                    if self._fault is not None:
+                        break
+
+    def _set_fault(self, why: str) -> None:
+        with self._lock:
+            self._set_fault_locked(why)
+
+    def _set_fault_locked(self, why: str) -> None:
+        if self._fault is None:
+            self._fault = why
+        for entry in self._pending.values():
+            entry.event.set()
+
+    def _dispatch(self, frame: p.Frame, now: float) -> None:
+        """Match one received frame to its request (called with the lock held)."""
+        entry = self._pending.get(frame.seq)
+        if frame.type == p.HELLO and (entry is None or entry.msg.TYPE != p.HELLO_REQ):
+            if any(e.msg.TYPE == p.HELLO_REQ for e in self._pending.values()):
+                return  # the boot HELLO of a board reset by opening the port
+            self.board_resets += 1
+            self._set_fault_locked('board reset (unsolicited HELLO)')
+            return
+        if entry is None:
+            return  # a late reply to an expired request or an earlier attempt
+        # The board answers in order: requests sent before this one lost their replies.
+        for seq in list(self._pending):
+            if seq == frame.seq:
+                break
+            older = self._pending.pop(seq)
+            self.timeouts += 1
+            older.event.set()
+        del self._pending[frame.seq]
+        req_type = entry.msg.TYPE
+        try:
+            reply = p.decode(frame)
+        except p.DecodeError as exc:
+            self._set_fault_locked(f'undecodable reply: {exc}')
+            return
+        if isinstance(reply, p.Nack):
+            self.nacks += 1
+            if reply.rejected_type != req_type:
+                self._set_fault_locked(f'NACK for type {reply.rejected_type}, sent {req_type}')
+                return
+        elif isinstance(reply, p.Ack) and reply.acked_type != req_type:
+            self._set_fault_locked(f'ACK for type {reply.acked_type}, sent {req_type}')
+            return
+        elif isinstance(reply, p.Status):
+            why = self._status_problem(reply)
+            if why:
+                self._set_fault_locked(why)
+                return
+            self.last_status = reply
+        self._unanswered_since = next(iter(self._pending.values())).sent_at \
+            if self._pending else None
+        entry.reply = reply
+        if not entry.waited:
+            self._completed.append((entry.msg, reply))
+        entry.event.set()
+
+    def _status_problem(self, status: p.Status) -> str:
+        last = self.last_status
+        if last is not None and status.uptime_ms < last.uptime_ms and \
+                last.uptime_ms - status.uptime_ms < 0x80000000:
+            self.board_resets += 1
+            self.last_status = None
+            return f'board reset (uptime {last.uptime_ms} -> {status.uptime_ms} ms)'
+        if self.hello is not None and len(status.motors) != self.hello.motor_count:
+            return f'STATUS with {len(status.motors)} motors, HELLO said ' \
+                   f'{self.hello.motor_count}'
+        return ''
 
     # ------------------------------------------------------------------ requests
+
+    def send(self, msg: p.Message) -> int:
+        """Write ``msg`` without waiting for its reply; return its SEQ; raises LinkLost."""
+        self.check()
+        try:
+            entry = self._write(msg, waited=False)
+        except LinkLost as exc:
+            self.lose(str(exc))
+            raise
+        return entry.seq
+
+    def check(self) -> None:
+        """Expire unanswered sent requests; raise LinkLost (and close) if the link is lost."""
+        if self.state != CONNECTED:
+            raise LinkLost(f'not connected ({self.last_error or self.state})')
+        now = self.clock()
+        with self._lock:
+            why = self._fault
+            for seq in [s for s, e in self._pending.items()
+                        if not e.waited and now - e.sent_at > self.timeout]:
+                del self._pending[seq]
+                self.timeouts += 1
+            silent = self._unanswered_since
+            if why is None and silent is not None and \
+                    now - silent > self.timeout * (self.retries + 1):
+                why = f'no reply for {(now - silent) * 1000:.0f} ms'
+        if why is not None:
+            self.lose(why)
+            raise LinkLost(why)
+
+    def take_completed(self) -> List[Tuple[p.Message, p.Message]]:
+        """Return (and forget) the (request, reply) pairs of :meth:`send` answered since."""
+        with self._lock:
+            done = list(self._completed)
+            self._completed.clear()
+        return done
 
     def request(self, msg: p.Message) -> p.Message:
         """Send ``msg``, return its reply (ACK/NACK/STATUS/HELLO); raises LinkLost."""
         if self.state != CONNECTED:
             raise LinkLost(f'not connected ({self.last_error or self.state})')
         try:
-            reply = self._exchange(msg, expect_hello=msg.TYPE == p.HELLO_REQ)
+            return self._transact(msg)
         except LinkLost as exc:
             self.lose(str(exc))
             raise
-        if isinstance(reply, p.Status):
-            try:
-                self._check_status(reply)
-            except LinkLost as exc:
-                self.lose(str(exc))
-                raise
-        return reply
 
     def _next_seq(self) -> int:
         self._seq = self._seq % 255 + 1
         return self._seq
 
-    def _check_status(self, status: p.Status) -> None:
-        last = self.last_status
-        if last is not None and status.uptime_ms < last.uptime_ms and \
-                last.uptime_ms - status.uptime_ms < 0x80000000:
-            self.board_resets += 1
-            self.last_status = None
-            raise LinkLost(f'board reset (uptime {last.uptime_ms} -> {status.uptime_ms} ms)')
-        if self.hello is not None and len(status.motors) != self.hello.motor_count:
-            raise LinkLost(f'STATUS with {len(status.motors)} motors, HELLO said '
-                           f'{self.hello.motor_count}')
-        self.last_status = status
-
-    def _exchange(self, msg: p.Message, expect_hello: bool = False) -> p.Message:
+    def _write(self, msg: p.Message, waited: bool) -> _Pending:
+        """Register and write one request (the reply may arrive before this returns)."""
         payload = msg.pack()
-        for _attempt in range(self.retries + 1):
+        with self._lock:
+            if self._fault is not None:
+                raise LinkLost(self._fault)
             seq = self._next_seq()
-            wire = p.encode_frame(msg.TYPE, seq, payload)
-            try:
-                self.ser.write(wire)
-                if self.on_write is not None:
-                    self.on_write(wire, self.clock())
-            except (serial.SerialException, OSError) as exc:
-                raise LinkLost(f'write failed: {exc}') from exc
-            self.frames_sent += 1
-            reply = self._await(seq, msg.TYPE, expect_hello)
-            if reply is not None:
-                return reply
-            self.timeouts += 1
+            stale = self._pending.pop(seq, None)
+            if stale is not None:
+                stale.event.set()
+            entry = _Pending(seq, msg, waited)
+            entry.sent_at = self.clock()
+            if self._unanswered_since is None:
+                self._unanswered_since = entry.sent_at
+            self._pending[seq] = entry
+        wire = p.encode_frame(msg.TYPE, seq, payload)
+        try:
+            self.ser.write(wire)
+        except (serial.SerialException, OSError, AttributeError) as exc:
+            raise LinkLost(f'write failed: {exc}') from exc
+        if self.on_write is not None:
+            self.on_write(wire, self.clock())
+        self.frames_sent += 1
+        return entry
+
+    def _transact(self, msg: p.Message) -> p.Message:
+        """Write ``msg`` and wait for its reply, with retries (raises LinkLost)."""
+        for _attempt in range(self.retries + 1):
+            entry = self._write(msg, waited=True)
+            entry.event.wait(self.timeout)
+            with self._lock:
+                if self._fault is not None:
+                    raise LinkLost(self._fault)
+                if entry.reply is not None:
+                    return entry.reply
+                if self._pending.get(entry.seq) is entry:
+                    del self._pending[entry.seq]
+                    self.timeouts += 1
         raise LinkLost(f'no reply to {p.TYPE_NAMES.get(msg.TYPE)} after '
                        f'{self.retries + 1} attempts of {self.timeout * 1000:.0f} ms')
-
-    def _await(self, seq: int, req_type: int, expect_hello: bool) -> Optional[p.Message]:
-        deadline = self.clock() + self.timeout
-        ser = self.ser
-        while True:
-            remaining = deadline - self.clock()
-            if remaining <= 0:
-                return None
-            try:
-                # Changing pyserial's timeout reconfigures the port (tcsetattr): only
-                # shorten it near the deadline.
-                if ser.timeout is None or remaining < ser.timeout - 0.001:
-                    ser.timeout = remaining
-                elif ser.timeout < self.timeout * 0.5 and remaining > self.timeout * 0.9:
-                    ser.timeout = self.timeout
-                data = ser.read(max(1, ser.in_waiting))
-            except (serial.SerialException, OSError, TypeError) as exc:
-                raise LinkLost(f'read failed: {exc}') from exc
-            for frame in self.parser.feed(data):
-                self.frames_received += 1
-                if frame.type == p.HELLO and not expect_hello:
-                    self.board_resets += 1
-                    raise LinkLost('board reset (unsolicited HELLO)')
-                if frame.seq != seq:
-                    continue  # a late reply to an earlier attempt
-                try:
-                    reply = p.decode(frame)
-                except p.DecodeError as exc:
-                    raise LinkLost(f'undecodable reply: {exc}') from exc
-                if isinstance(reply, p.Nack):
-                    self.nacks += 1
-                    if reply.rejected_type != req_type:
-                        raise LinkLost(f'NACK for type {reply.rejected_type}, sent {req_type}')
-                elif isinstance(reply, p.Ack) and reply.acked_type != req_type:
-                    raise LinkLost(f'ACK for type {reply.acked_type}, sent {req_type}')
-                return reply
