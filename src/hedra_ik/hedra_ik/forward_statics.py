@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from hedra_ik.kinematics import matrix_to_quat
 
@@ -56,23 +57,27 @@ def skew(v):
     return out
 
 
-def _cross(a, b):
-    """Return the cross products of (..., 3) arrays (cheaper than np.cross for small ones)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+_SKEW_AT = np.array([1, 2, 3, 5, 6, 7])  # flat (row-major) entries of [w]x ...
+_SKEW_COMP = np.array([2, 1, 2, 0, 1, 0])  # ... the component of w there ...
+_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])  # ... and its sign
+_DIAG_AT = np.array([0, 4, 8])
 
 
 def exp_so3(w):
     """Return the rotation matrices of rotation vectors ``w`` (..., 3) (Rodrigues)."""
     w = np.asarray(w, dtype=float)
-    theta = np.linalg.norm(w, axis=-1)[..., None, None]
-    k = skew(w)
-    small = theta < 1e-8
+    flat = w.reshape(-1, 3)
+    t2 = np.einsum('ij,ij->i', flat, flat)
+    theta = np.sqrt(t2)
+    small = theta < 1e-6
     safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta ** 2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta ** 2 / 24.0, (1.0 - np.cos(safe)) / safe ** 2)
-    return np.eye(3) + a * k + b * (k @ k)
+    a = np.where(small, 1.0 - t2 / 6.0, np.sin(safe) / safe)  # sin(t) / t
+    half = np.sin(0.5 * safe) / safe
+    b = np.where(small, 0.5 - t2 / 24.0, 2.0 * half * half)  # (1 - cos t) / t^2
+    out = (b[:, None, None] * (flat[:, :, None] * flat[:, None, :])).reshape(-1, 9)
+    out[:, _SKEW_AT] += (a[:, None] * flat)[:, _SKEW_COMP] * _SKEW_SIGN
+    out[:, _DIAG_AT] += (1.0 - b * t2)[:, None]
+    return out.reshape(w.shape[:-1] + (3, 3))
 
 
 def log_so3(rot):
@@ -112,7 +117,6 @@ class ForwardStaticsResult:
     energy: float
     max_force: float  # N, largest net force on a free body
     max_moment: float  # N m, largest net moment on a free body
-    min_eigenvalue: float  # smallest eigenvalue of the reduced Hessian
     iterations: int
     tensions: np.ndarray = None  # (m,) per cable segment, N
     lengths: np.ndarray = None  # (m,)
@@ -120,6 +124,23 @@ class ForwardStaticsResult:
     hessian: np.ndarray = None
     actuator_jacobian: np.ndarray = None
     extra: dict = field(default_factory=dict)
+    chol: np.ndarray = None  # upper Cholesky factor of ``hessian`` (when positive definite)
+    _eigs: np.ndarray = None
+
+    @property
+    def eigenvalues(self):
+        """Return the eigenvalues of the reduced Hessian, ascending (computed on first use)."""
+        if self._eigs is None:
+            try:
+                self._eigs = np.linalg.eigvalsh(self.hessian)
+            except (np.linalg.LinAlgError, ValueError, TypeError):
+                self._eigs = np.array([float('nan')])
+        return self._eigs
+
+    @property
+    def min_eigenvalue(self):
+        """Return the smallest eigenvalue of the reduced Hessian (stiffness), N/m or N m."""
+        return float(self.eigenvalues[0])
 
     @property
     def ok(self):
@@ -200,30 +221,36 @@ class ForwardStatics:
         self._prepare_hessian()
 
     def _prepare_hessian(self):
-        """Index tables for the dense assembly in :meth:`_hessian`."""
-        nn, dof = 3 * self.model.n_nodes, self.dof
-        free_nodes = np.arange(4, self.model.n_nodes)
+        """Index tables for the dense assembly in :meth:`_hessian` and masks for :meth:`evaluate`."""
+        n_nodes = self.model.n_nodes
+        nn, dof = 3 * n_nodes, self.dof
+        free_nodes = np.arange(4, n_nodes)
         col0 = 6 * (free_nodes // 4 - 1)
         self._gmat = np.zeros((nn, dof))
         ax = np.arange(3)
         rows = 3 * free_nodes[:, None] + ax
         self._gmat[rows, col0[:, None] + ax] = 1.0
-        r3 = rows[:, :, None]
-        c3 = (col0[:, None] + 3 + ax)[:, None, :]
-        self._g_rot_flat = (r3 * dof + c3).reshape(-1)
+        # -[r]x of each free node into its rotation columns: (row, col) = value of r
+        # entries (0,1) = r2, (0,2) = -r1, (1,0) = -r2, (1,2) = r0, (2,0) = r1, (2,1) = -r0
+        sk_r = np.array([0, 0, 1, 1, 2, 2])
+        sk_c = np.array([1, 2, 0, 2, 0, 1])
+        self._sk_comp = np.array([2, 1, 2, 0, 1, 0])
+        self._sk_sign = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
+        self._g_rot_flat = ((3 * free_nodes[:, None] + sk_r) * dof
+                            + col0[:, None] + 3 + sk_c).reshape(-1)
         self._w = np.zeros((self.m, nn))
         seg = np.arange(self.m)[:, None]
         self._w_flat_b = (seg * nn + 3 * self.ib[:, None] + ax).reshape(-1)
         self._w_flat_a = (seg * nn + 3 * self.ia[:, None] + ax).reshape(-1)
-        self._hx = np.zeros((nn, nn))
-        n_nodes = self.model.n_nodes
-        i, j = np.meshgrid(np.arange(n_nodes), np.arange(n_nodes), indexing='ij')
-        self._kron_rows = (3 * i.reshape(-1)[:, None] + ax)
-        self._kron_cols = (3 * j.reshape(-1)[:, None] + ax)
         bodies = np.arange(self.n - 1)
         hr = 6 * bodies[:, None, None] + 3 + ax[:, None]
         hc = 6 * bodies[:, None, None] + 3 + ax[None, :]
         self._h_rot_flat = (hr * dof + hc).reshape(-1)
+        self._active = (~self.passive).astype(float)
+        self._loads_flat = self.loads.reshape(-1)
+        self._nodes_local = np.ascontiguousarray(self.model.nodes_local)
+        self._eye = np.eye(dof)
+        self._incidence_t = np.ascontiguousarray(self.incidence.T)
 
     # ------------------------------------------------------------------ inputs
     def rest_vectors(self, cable_rest_lengths=None, actuator_rest_lengths=None):
@@ -285,33 +312,36 @@ class ForwardStatics:
         :param act_l0: clustered actuator rest lengths (n_act,)
         :param hessian: also build the exact Hessian and the actuator Jacobian
         """
-        model = self.model
-        nodes = model.node_positions(rotations, positions)
-        d = nodes[self.ib] - nodes[self.ia]
+        rel = self._nodes_local @ rotations.transpose(0, 2, 1)  # (N, 4, 3): R n
+        nodes = (rel + positions[:, None, :]).reshape(-1, 3)
+        d = self._incidence_t @ nodes  # node b - node a per segment
         lengths = np.sqrt(np.einsum('ij,ij->i', d, d))
         units = d / lengths[:, None]
         stretch = lengths - l0
         taut_p = self.passive & (stretch > 0.0)
-        t = np.where(taut_p, self.stiffness * stretch, 0.0)
-        act_len = self.route @ lengths
-        act_stretch = act_len - act_l0
+        sp = stretch * taut_p
+        act_stretch = self.route @ lengths - act_l0
         act_taut = act_stretch > 0.0
-        act_t = np.where(act_taut, self.act_k * act_stretch, 0.0)
-        energy = 0.5 * float(t @ np.where(taut_p, stretch, 0.0))
-        energy += 0.5 * float(act_t @ np.where(act_taut, act_stretch, 0.0))
-        energy -= float(np.einsum('ij,ij->', self.loads, nodes))
-        t = np.where(self.passive, t, act_t[self._owner0])
-        gx = self.incidence @ (t[:, None] * units) - self.loads  # dV/dx per node
-        rel = nodes.reshape(self.n, 4, 3) - positions[:, None, :]
-        gxb = gx.reshape(self.n, 4, 3)
-        grad = np.concatenate([gxb.sum(axis=1), _cross(rel, gxb).sum(axis=1)], axis=1)
-        ev = Evaluation(energy, grad[1:].reshape(-1), lengths=lengths, units=units,
+        sa = act_stretch * act_taut
+        act_t = self.act_k * sa
+        tp = self.stiffness * sp
+        energy = 0.5 * float(tp @ sp + act_t @ sa) - float(self._loads_flat @ nodes.reshape(-1))
+        t = tp + act_t[self._owner0] * self._active
+        gxb = (self.incidence @ (t[:, None] * units) - self.loads).reshape(self.n, 4, 3)
+        grad = np.empty((self.n - 1, 6))
+        grad[:, :3] = gxb[1:].sum(axis=1)
+        # moments sum_n r_n x g_n from gr_ij = sum_n g_i r_j (also a Hessian term)
+        gr = np.einsum('kni,knj->kij', gxb[1:], rel[1:])
+        grad[:, 3] = gr[:, 2, 1] - gr[:, 1, 2]
+        grad[:, 4] = gr[:, 0, 2] - gr[:, 2, 0]
+        grad[:, 5] = gr[:, 1, 0] - gr[:, 0, 1]
+        ev = Evaluation(energy, grad.reshape(-1), lengths=lengths, units=units,
                         tensions=t, actuator_tensions=act_t, nodes=nodes)
         if hessian:
-            self._hessian(ev, rel.reshape(-1, 3), gxb, rel, taut_p, act_taut)
+            self._hessian(ev, rel, gr, taut_p, act_taut)
         return ev
 
-    def _hessian(self, ev, rel_nodes, gxb, rel, taut_p, act_taut):
+    def _hessian(self, ev, rel, gr, taut_p, act_taut):
         """
         Exact Hessian in (dp, w) per free body, and dL_a/dxi.
 
@@ -323,26 +353,27 @@ class ForwardStatics:
         """
         u, t = ev.units, ev.tensions
         gmat = self._gmat
-        gmat.reshape(-1)[self._g_rot_flat] = -skew(rel_nodes[4:]).reshape(-1)
+        r = rel[1:].reshape(-1, 3)
+        gmat.reshape(-1)[self._g_rot_flat] = (r[:, self._sk_comp] * self._sk_sign).reshape(-1)
         w = self._w
-        w.reshape(-1)[self._w_flat_b] = u.reshape(-1)
-        w.reshape(-1)[self._w_flat_a] = -u.reshape(-1)
+        uf = u.reshape(-1)
+        w.reshape(-1)[self._w_flat_b] = uf
+        w.reshape(-1)[self._w_flat_a] = -uf
         jl = w @ gmat  # (m, dof): dl_s / dxi
         beta = t / ev.lengths
         lap = (self.incidence * beta) @ self.incidence.T
-        hx = self._hx
-        hx[self._kron_rows, self._kron_cols] = lap.reshape(-1)[:, None]
-        h = gmat.T @ (hx @ gmat)
-        coef = np.where(taut_p, self.stiffness, 0.0) - beta
-        h += (jl.T * coef) @ jl
-        # second-order rotation terms: 1/2 (g r^T + r g^T) - (g . r) I, summed per body
-        gr = np.einsum('kni,knj->kij', gxb[1:], rel[1:])
-        rot = 0.5 * (gr + gr.transpose(0, 2, 1)) \
-            - np.trace(gr, axis1=1, axis2=2)[:, None, None] * np.eye(3)
-        h.reshape(-1)[self._h_rot_flat] += rot.reshape(-1)
+        # G^T kron(L, I3) G without forming the Kronecker product
+        h = gmat.T @ (lap @ gmat.reshape(self.model.n_nodes, -1)).reshape(gmat.shape)
+        coef = self.stiffness * taut_p - beta
         ja = self.route @ jl
-        kt = np.where(act_taut, self.act_k, 0.0)
-        h += (ja.T * kt) @ ja
+        kt = self.act_k * act_taut
+        h += (jl.T * coef) @ jl + (ja.T * kt) @ ja
+        # second-order rotation terms: 1/2 (g r^T + r g^T) - (g . r) I, summed per body
+        rot = 0.5 * (gr + gr.transpose(0, 2, 1))
+        tr = gr[:, 0, 0] + gr[:, 1, 1] + gr[:, 2, 2]
+        for i in range(3):
+            rot[:, i, i] -= tr
+        h.reshape(-1)[self._h_rot_flat] += rot.reshape(-1)
         ev.hessian = 0.5 * (h + h.T)
         ev.actuator_jacobian = ja
 
@@ -350,24 +381,25 @@ class ForwardStatics:
     def _step(self, ev):
         """Newton step; Levenberg shift until the Hessian is positive definite."""
         h, g = ev.hessian, ev.gradient
+        chol, info = dpotrf(h, lower=0, clean=0)
+        if info == 0:
+            return dpotrs(chol, -g, lower=0)[0], 0.0
         scale = max(1e-12, float(np.max(np.abs(np.diag(h)))))
-        shift = 0.0
+        shift = 1e-8 * scale
         for _ in range(40):
-            try:
-                chol = np.linalg.cholesky(h + shift * np.eye(self.dof))
-                y = np.linalg.solve(chol, -g)
-                return np.linalg.solve(chol.T, y), shift
-            except np.linalg.LinAlgError:
-                shift = max(1e-8 * scale, 10.0 * shift)
+            chol, info = dpotrf(h + shift * self._eye, lower=0, clean=0)
+            if info == 0:
+                return dpotrs(chol, -g, lower=0)[0], shift
+            shift *= 10.0
         return -g / scale, shift
 
     def _clip(self, step):
-        s = step.reshape(-1, 6)
-        move = float(np.max(np.linalg.norm(s[:, :3], axis=1)))
-        turn = float(np.max(np.linalg.norm(s[:, 3:], axis=1)))
+        s = step.reshape(-1, 2, 3)
+        sq = np.einsum('kij,kij->ki', s, s).max(axis=0)
+        move, turn = math.sqrt(sq[0]), math.sqrt(sq[1])
         factor = min(1.0, self.max_step / max(move, 1e-300),
                      self.max_rotation / max(turn, 1e-300))
-        return step * factor
+        return step * factor if factor < 1.0 else step
 
     def _apply(self, rotations, positions, step):
         s = step.reshape(-1, 6)
@@ -378,9 +410,9 @@ class ForwardStatics:
         return rot, pos
 
     def _residuals(self, grad):
-        g = grad.reshape(-1, 6)
-        return (float(np.max(np.linalg.norm(g[:, :3], axis=1))),
-                float(np.max(np.linalg.norm(g[:, 3:], axis=1))))
+        g = grad.reshape(-1, 2, 3)
+        sq = np.einsum('kij,kij->ki', g, g).max(axis=0)
+        return math.sqrt(sq[0]), math.sqrt(sq[1])
 
     def solve(self, cable_rest_lengths=None, actuator_rest_lengths=None, start=None,
               check_stability=True):
@@ -465,32 +497,40 @@ class ForwardStatics:
             ev = ev_new
         res = self._result(OK, rot, pos, ev, it)
         res.extra['last_shift'] = shift
-        if check_stability:
-            eig = res.min_eigenvalue
-            largest = res.extra['max_abs_eigenvalue']
-            if eig <= self.stability_tol * largest:
-                res.code = UNSTABLE
-                res.message = (f'equilibrium is not stable: smallest reduced-Hessian '
-                               f'eigenvalue {eig:.3g} (largest {largest:.3g})')
-                raise ForwardStaticsError(UNSTABLE, res.message, res)
+        if check_stability and not self._stable(res):
+            res.code = UNSTABLE
+            res.message = (f'equilibrium is not stable: smallest reduced-Hessian '
+                           f'eigenvalue {res.min_eigenvalue:.3g} (largest '
+                           f'{float(np.max(np.abs(res.eigenvalues))):.3g})')
+            raise ForwardStaticsError(UNSTABLE, res.message, res)
         return res
+
+    def _stable(self, res):
+        """
+        Return True when the reduced Hessian is positive definite (and store its factor).
+
+        Stable means every eigenvalue above ``stability_tol`` times a bound of the largest
+        (the largest absolute row sum): a Cholesky factorisation of the shifted Hessian
+        decides, the eigenvalues are computed only for a refusal's message.
+        """
+        h = res.hessian
+        bound = float(np.max(np.abs(h).sum(axis=1)))
+        _, info = dpotrf(h - (self.stability_tol * bound) * self._eye, lower=0, clean=0)
+        if info != 0:
+            return False
+        chol, info = dpotrf(h, lower=0, clean=0)
+        res.chol = chol if info == 0 else None
+        return True
 
     def _result(self, code, rot, pos, ev, it, rest=None):
         if ev.hessian is None and np.all(np.isfinite(pos)):
             ev = self.evaluate(rot, pos, *rest)
         force, moment = self._residuals(ev.gradient)
-        try:
-            eigs = np.linalg.eigvalsh(ev.hessian)
-            eig, top = float(eigs[0]), float(np.max(np.abs(eigs)))
-        except (np.linalg.LinAlgError, ValueError, TypeError):
-            eig = top = float('nan')
         ee_rot = rot[-1] @ self.model.ee_orientation_local()
         ee_pos = pos[-1] + rot[-1][:, 2] * self.model.h
-        result = ForwardStaticsResult(code, '', rot, pos, ee_pos, ee_rot, ev.energy, force,
-                                      moment, eig, it, ev.tensions, ev.lengths,
-                                      ev.actuator_tensions, ev.hessian, ev.actuator_jacobian)
-        result.extra['max_abs_eigenvalue'] = top
-        return result
+        return ForwardStaticsResult(code, '', rot, pos, ee_pos, ee_rot, ev.energy, force,
+                                    moment, it, ev.tensions, ev.lengths, ev.actuator_tensions,
+                                    ev.hessian, ev.actuator_jacobian)
 
     # ------------------------------------------------------------------ sensitivities
     def rest_length_jacobian(self, result):
@@ -502,6 +542,9 @@ class ForwardStatics:
         """
         taut = result.actuator_tensions > 0.0
         rhs = (result.actuator_jacobian.T * np.where(taut, self.act_k, 0.0))
+        chol = getattr(result, 'chol', None)
+        if chol is not None:
+            return dpotrs(chol, rhs, lower=0)[0]
         return np.linalg.solve(result.hessian, rhs)
 
     def predict(self, result, act_l0_old, act_l0_new):
