@@ -221,7 +221,7 @@ class ForwardStatics:
         self._prepare_hessian()
 
     def _prepare_hessian(self):
-        """Index tables for the dense assembly in :meth:`_hessian` and masks for :meth:`evaluate`."""
+        """Index tables for :meth:`_hessian` and masks for :meth:`evaluate`."""
         n_nodes = self.model.n_nodes
         nn, dof = 3 * n_nodes, self.dof
         free_nodes = np.arange(4, n_nodes)

@@ -3,23 +3,45 @@ Underactuated IK: the actuator rest lengths whose equilibrium puts the end-effec
 
 For a robot whose passive cables are fixed at their as-built rest lengths (profile
 ``prototype``: three clustered actuators), the reachable end-effector poses form a
-3-parameter family (bend direction, bend angle and contraction; twist is not independent).
-For a goal this module finds the actuator rest lengths ``L0`` minimising
+3-parameter family: three rest lengths set bend direction, bend angle and contraction; the
+twist about the end-effector axis (and, for a given position, the whole orientation)
+follows from them. For a goal this module finds the actuator rest lengths ``L0`` minimising
 
 - ``position`` mode: ``|p_ee(L0) - p_goal|^2`` (orientation free), or
-- ``pose`` mode: ``|p_ee - p_goal|^2 + w^2 |log(R_ee R_goal^T)|^2`` (``w`` in m/rad),
+- ``pose`` mode: ``|p_ee - p_goal|^2 + w^2 |log(R_ee R_goal^T)|^2`` (``w`` in m/rad,
+  default the reach ``(N-1) rho h + h``),
 
 where ``p_ee(L0), R_ee(L0)`` is the forward-statics equilibrium
-(:class:`hedra_ik.forward_statics.ForwardStatics`). Levenberg-Marquardt on the unknowns
-``L0``, with the Jacobian by implicit differentiation of the equilibrium
-(``dxi/dL0 = -H^-1 dg/dL0``), starting from the force-density solution's actuator rest
-lengths (:class:`hedra_ik.solver.IKSolver`) and warm-starting every equilibrium from the
-previous one. A goal not met within the tolerances is UNREACHABLE with the nearest
-reachable pose; the result is an :class:`hedra_ik.solver.IKResult` whose document is the
-usual ``hedra.solution/1`` (passive cables at as-built lengths, body poses and tensions of
-the equilibrium).
+(:class:`hedra_ik.forward_statics.ForwardStatics`). Gauss-Newton / Levenberg-Marquardt on
+the unknowns ``L0`` with the analytic Jacobian of the equilibrium (implicit
+differentiation, ``dxi/dL0 = -H^-1 dg/dL0``), in a trust region on ``max |dL0|`` so that
+every equilibrium is warm-started (first-order predicted) from the last one and stays on
+its branch. Starts: the last goal's solution and the reference (upright) equilibrium,
+then the reach atlas (:class:`Atlas`, equilibria along quasi-static ramps, built once per
+robot model and process), every start ranked by the predicted cost of one linearised step.
+
+What "reachable" means (the result's code):
+
+- ``position`` mode: OK when the equilibrium's end-effector is within ``position_tol``
+  (default the profile's ``tolerances.position``, 1e-6 m) of the goal.
+- ``pose`` mode: OK when the position is within ``position_tol`` and the orientation
+  error, split into *tilt* (the angle between the goal's and the equilibrium's
+  end-effector z axes: bend direction and angle) and *twist* (the rest, a rotation about
+  the end-effector z axis), has tilt <= ``orientation_tol`` and |twist| <= ``twist_tol``
+  (both default to the profile's ``tolerances.orientation``, 1e-6 rad). A pose that three
+  cables reach (e.g. a forward-statics equilibrium of some rest lengths) comes back OK with
+  errors ~1e-9 m / 1e-8 rad; one with an independent twist (or a position and tilt no
+  equilibrium has) is UNREACHABLE, with tilt and twist errors stated separately, and the
+  nearest reachable pose (the least weighted cost above) as its best-effort solution.
+- either mode: the equilibrium's bend must be within ``limits.max_bend``, every actuator at
+  least ``min_actuator_tension`` taut, every rest length above ``l0_min``.
+
+The result is an :class:`hedra_ik.solver.IKResult` whose document is the usual
+``hedra.solution/1`` (passive cables at as-built lengths, body poses and tensions of the
+equilibrium).
 """
 
+import json
 import math
 import time
 
@@ -34,25 +56,113 @@ from hedra_ik.statics import StaticsResult
 POSITION = 'position'
 POSE = 'pose'
 
+_ATLAS_CACHE = {}  # model fingerprint -> Atlas (shared by every IK of the same robot)
+
+
+def _fingerprint(model):
+    """Return a key of everything the equilibria depend on (profile and as-built lengths)."""
+    built = sorted(model.as_built_rest_lengths.items())
+    return json.dumps([model.profile, built], sort_keys=True, default=str)
+
+
+def rotation_error(rot, goal_rot):
+    """
+    Return (angle, tilt, twist) of the rotation from ``rot`` to ``goal_rot`` (rad).
+
+    ``angle`` is the whole rotation angle, ``tilt`` the angle between the two z axes (the
+    swing) and ``twist`` the signed remainder about z (swing-twist split of
+    ``rot^T goal_rot``), all computed without the cancellation of ``acos`` near 0.
+    """
+    rel = rot.T @ goal_rot
+    angle = float(np.linalg.norm(log_so3(rel)))
+    z_a, z_b = rot[:, 2], goal_rot[:, 2]
+    cross = np.cross(z_a, z_b)
+    tilt = math.atan2(float(np.linalg.norm(cross)), float(z_a @ z_b))
+    quat = kinematics.matrix_to_quat(rel)
+    twist = 2.0 * math.atan2(float(quat[2]), float(quat[3]))
+    if twist > math.pi:
+        twist -= 2.0 * math.pi
+    return angle, tilt, twist
+
+
+def _log_batch(rel):
+    """Return rotation vectors of rotation matrices (k, 3, 3) (for ranking starts)."""
+    v = 0.5 * np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
+                        rel[:, 1, 0] - rel[:, 0, 1]], axis=1)
+    s = np.linalg.norm(v, axis=1)
+    c = 0.5 * (rel[:, 0, 0] + rel[:, 1, 1] + rel[:, 2, 2] - 1.0)
+    angle = np.arctan2(s, c)
+    return v * np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 1.0)[:, None]
+
+
+class Atlas:
+    """
+    Equilibria along quasi-static ramps of the actuator rest lengths, with linear models.
+
+    Pull direction phi (every ``step_deg``) shortens actuator a by
+    ``s cos(phi - 120 a deg)`` for s up to ``reach`` in ``ramp_step`` steps (each
+    equilibrium warm-started, first-order predicted, from the last: a slowly moving robot),
+    plus a common shortening; a ramp ends at a forward-statics failure or a snap (the
+    end-effector jumps more than 10 mm in one step: another branch). Every ``keep``-th
+    equilibrium is kept with ``d(ee position, ee rotation vector)/dL0``; the reference
+    equilibrium is the first entry. The prototype's equilibria depend on the path, so these
+    are starts on the branch a robot moved along from upright.
+    """
+
+    def __init__(self, uik, step_deg=30.0, reach=0.06, ramp_step=0.001, keep=4):
+        """Build the atlas of an :class:`UnderactuatedIK` (about a thousand equilibria)."""
+        fs = uik.fs
+        start = time.perf_counter()
+        entries = [(uik.reference_l0.copy(), uik.reference_eq)]
+        angles = np.array([0.0, 2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0])
+        patterns = [-np.cos(phi - angles)
+                    for phi in np.radians(np.arange(0.0, 360.0 - 1e-9, step_deg))]
+        patterns.append(-np.ones(3))
+        for pattern in patterns:
+            eq, last_l0 = uik.reference_eq, uik.reference_l0
+            for i, s_len in enumerate(np.arange(ramp_step, reach + 1e-12, ramp_step)):
+                l0 = uik.reference_l0 + s_len * pattern
+                try:
+                    new = fs.solve_vectors(uik.passive_l0, l0, fs.predict(eq, last_l0, l0))
+                except ForwardStaticsError:
+                    break
+                if np.linalg.norm(new.ee_position - eq.ee_position) > 0.01:
+                    break  # snapped: the branch ends here
+                eq, last_l0 = new, l0
+                if i % keep == keep - 1:
+                    entries.append((l0, eq))
+        self.l0 = np.array([l0 for l0, _ in entries])
+        self.equilibria = [eq for _, eq in entries]
+        self.positions = np.array([eq.ee_position for eq in self.equilibria])
+        self.rotations = np.array([eq.ee_rotation for eq in self.equilibria])
+        self.jacobians = np.array([uik.pose_jacobian(eq) for eq in self.equilibria])
+        self.build_time = time.perf_counter() - start
+
+    def __len__(self):
+        """Return the number of entries."""
+        return len(self.equilibria)
+
 
 class UnderactuatedIK:
     """Goal -> actuator rest lengths through forward statics (passive cables as built)."""
 
     def __init__(self, profile='prototype', overrides=None, position_tol=None,
-                 orientation_tol=None, rotation_weight=None, max_iter=40,
+                 orientation_tol=None, twist_tol=None, rotation_weight=None, max_iter=40,
                  min_actuator_tension=0.0, **fs_options):
         """
-        Build the force-density solver (start values, as-built lengths) and forward statics.
+        Build the force-density solver (reference, as-built lengths) and forward statics.
 
         :param profile: an :class:`IKSolver`, a :class:`RobotModel`, or a profile name/dict
         :param overrides: profile field overrides
         :param position_tol: reachable when the position error is within this, m
             (default: the profile's ``tolerances.position``)
-        :param orientation_tol: pose mode: reachable when the orientation error is within
-            this, rad (default: the profile's ``tolerances.orientation``)
+        :param orientation_tol: pose mode: reachable when the tilt error (angle between the
+            end-effector z axes) is within this, rad (default: ``tolerances.orientation``)
+        :param twist_tol: pose mode: reachable when the twist error (about the end-effector
+            z axis) is within this, rad (default: ``orientation_tol``)
         :param rotation_weight: pose mode: metres per radian of orientation error in the
             cost (default: the reach ``(N-1) rho h + h``)
-        :param max_iter: Levenberg-Marquardt iteration cap
+        :param max_iter: Levenberg-Marquardt iteration cap per start
         :param min_actuator_tension: every actuator is kept at least this taut, N (a goal
             that needs less is UNREACHABLE)
         :param fs_options: options of :class:`ForwardStatics`
@@ -65,22 +175,29 @@ class UnderactuatedIK:
         self.position_tol = tol['position'] if position_tol is None else position_tol
         self.orientation_tol = tol['orientation'] if orientation_tol is None \
             else orientation_tol
+        self.twist_tol = self.orientation_tol if twist_tol is None else twist_tol
         reach = (model.n_bodies - 1) * model.spacing + model.h
         self.rotation_weight = reach if rotation_weight is None else rotation_weight
         self.max_iter = max_iter
         self.min_actuator_tension = min_actuator_tension
-        self.initial_radius = 0.002  # m of actuator rest length per step
-        self.max_radius = 0.005
+        self.initial_radius = 0.004  # m of actuator rest length per step
+        self.max_radius = 0.008
         self.branch_tol = 1e-3  # m of end-effector motion off the linear prediction
         self.use_atlas = True
-        self.quick_iter = 12  # iterations for the quick starts before the atlas is tried
-        self.atlas_reach = 0.06  # m of rest-length change along the atlas ramps
-        self._atlas = None
+        self.quick_iter = 8  # iterations for the quick starts before the atlas is tried
+        self.atlas_starts = 3
         self.passive_l0, _ = self.fs.rest_vectors(None, self.ik.reference.statics
                                                   .actuator_rest_lengths)
         ref = self.ik.reference
         self.reference_l0 = np.array(ref.statics.actuator_rest_lengths, dtype=float)
-        self._last = None  # last equilibrium (warm start)
+        self.reference_eq = self.fs.solve_vectors(self.passive_l0, self.reference_l0,
+                                                  ref.config)
+        self._last = None  # last goal's equilibrium (warm start)
+        self._last_l0 = None
+
+    def forget(self):
+        """Forget the last goal's solution (the next goal is solved cold)."""
+        self._last = None
         self._last_l0 = None
 
     # ------------------------------------------------------------------ equilibrium
@@ -94,6 +211,12 @@ class UnderactuatedIK:
         if start is None:
             start = self._last if self._last is not None else self.ik.reference.config
         return self.fs.solve_vectors(self.passive_l0, act, start)
+
+    def pose_jacobian(self, eq, dxi=None):
+        """Return d(ee position, ee rotation vector)/dL0 (6, n_act) at an equilibrium."""
+        if dxi is None:
+            dxi = self.fs.rest_length_jacobian(eq)
+        return eq.ee_jacobian(self.model.h) @ dxi
 
     def _residual(self, eq, goal_pos, goal_rot, mode):
         """
@@ -122,16 +245,16 @@ class UnderactuatedIK:
         direct[-len(short):] = np.diag(active.astype(float))
         return res, jac, direct
 
-    def _lm(self, l0, start, goal_pos, goal_rot, mode, max_iter=None):
+    def _lm(self, l0, eq, goal_pos, goal_rot, mode, max_iter=None):
         """
-        Levenberg-Marquardt on the actuator rest lengths; returns (eq, l0, iterations).
+        Levenberg-Marquardt from an equilibrium ``eq`` at ``l0``; returns (eq, l0, iterations).
 
         The step is also held inside a trust region on ``max |dL0|`` (grown on good
         agreement between predicted and actual cost decrease, shrunk otherwise) so that
         every equilibrium is warm-started close to the last one and stays on its branch
         (the prototype snaps between branches when a passive rim cable goes slack).
         """
-        eq = self.fs.solve_vectors(self.passive_l0, l0, start)
+        fs = self.fs
         eq, l0 = self._retension(eq, l0)
         res, jac_x, direct = self._residual(eq, goal_pos, goal_rot, mode)
         cost = float(res @ res)
@@ -142,22 +265,23 @@ class UnderactuatedIK:
         for it in range(1, (max_iter or self.max_iter) + 1):
             if cost <= tiny:
                 break
-            jac = jac_x @ self.fs.rest_length_jacobian(eq) + direct
+            dxi = fs.rest_length_jacobian(eq)
+            jac = jac_x @ dxi + direct
             jtj, jtr = jac.T @ jac, jac.T @ res
             if not np.any(jtj):
                 break  # every actuator slack: nothing moves the end-effector
             improved = small = False
+            diag = np.diag(np.diag(jtj)) + 1e-12 * np.trace(jtj) * np.eye(len(l0))
             for _ in range(12):
-                diag = np.diag(np.diag(jtj)) + 1e-12 * np.trace(jtj) * np.eye(3)
                 step = -np.linalg.solve(jtj + lam * diag, jtr)
                 size = float(np.max(np.abs(step)))
                 if size > radius:
                     step *= radius / size
                 predicted = cost - float(np.sum((res + jac @ step) ** 2))
                 trial = np.maximum(l0 + step, 0.2 * l0)
+                start = fs._apply(eq.rotations, eq.positions, fs._clip(dxi @ (trial - l0)))
                 try:
-                    eq_t = self.fs.solve_vectors(self.passive_l0, trial,
-                                                 self.fs.predict(eq, l0, trial))
+                    eq_t = fs.solve_vectors(self.passive_l0, trial, start)
                 except ForwardStaticsError:
                     radius *= 0.25
                     lam *= 10.0
@@ -165,7 +289,7 @@ class UnderactuatedIK:
                 res_t, jac_t, direct_t = self._residual(eq_t, goal_pos, goal_rot, mode)
                 cost_t = float(res_t @ res_t)
                 if self._jumped(res, res_t, jac @ step):
-                    radius *= 0.25
+                    radius *= 0.5
                     continue
                 if cost_t < cost:
                     ratio = (cost - cost_t) / max(predicted, 1e-300)
@@ -217,104 +341,120 @@ class UnderactuatedIK:
         except ForwardStaticsError:
             return eq, l0
 
-    # ------------------------------------------------------------------ goals
-    def _starts(self, fd):
-        """Quick starts (few iterations): the last goal's solution, the force-density one."""
-        starts = []
+    # ------------------------------------------------------------------ starts
+    def atlas(self):
+        """Return the reach :class:`Atlas` of this robot (built once per process on first use)."""
+        key = _fingerprint(self.model)
+        atlas = _ATLAS_CACHE.get(key)
+        if atlas is None:
+            atlas = _ATLAS_CACHE[key] = Atlas(self)
+        return atlas
+
+    def _rank(self, l0s, positions, rotations, jacobians, goal_pos, goal_rot, mode, count):
+        """
+        Return the indices of the ``count`` starts with the least predicted cost.
+
+        The prediction is one linearised (Gauss-Newton) step from each start, held to
+        ``max_radius`` of rest-length change: a cheap, vectorised guess of how close the
+        start's branch comes to the goal.
+        """
+        res = positions - goal_pos
+        jac = jacobians[:, :3]
+        if mode == POSE:
+            rot_err = _log_batch(rotations @ goal_rot.T)
+            res = np.concatenate([res, self.rotation_weight * rot_err], axis=1)
+            jac = np.concatenate([jac, self.rotation_weight * jacobians[:, 3:]], axis=1)
+        jt = jac.transpose(0, 2, 1)
+        jtj = jt @ jac + 1e-12 * np.eye(jac.shape[2])
+        step = -np.linalg.solve(jtj, (jt @ res[:, :, None]))[:, :, 0]
+        size = np.abs(step).max(axis=1)
+        step *= np.minimum(1.0, 2.0 * self.max_radius / np.maximum(size, 1e-300))[:, None]
+        after = res + (jac @ step[:, :, None])[:, :, 0]
+        cost = np.einsum('ij,ij->i', after, after)
+        return list(np.argsort(cost)[:count])
+
+    def _quick_starts(self):
+        """The last goal's solution (if any) and the reference equilibrium."""
+        starts = [(self.reference_l0.copy(), self.reference_eq)]
         if self._last is not None:
-            starts.append((self._last_l0.copy(), self._last))
-        st = fd.statics if fd is not None else None
-        if st is not None and st.ok and fd.config is not None:
-            starts.append((np.array(st.actuator_rest_lengths, dtype=float), fd.config))
+            starts.insert(0, (self._last_l0.copy(), self._last))
         return starts
 
-    def _reachable_cost(self, mode):
+    def _ranked(self, starts, goal_pos, goal_rot, mode, count, atlas=None):
+        """Return up to ``count`` (l0, eq) starts: the given ones and the atlas's, ranked."""
+        l0s = [l0 for l0, _ in starts]
+        eqs = [eq for _, eq in starts]
+        pos = [eq.ee_position for eq in eqs]
+        rot = [eq.ee_rotation for eq in eqs]
+        jac = [self.pose_jacobian(eq) for eq in eqs]
+        if atlas is not None:
+            l0s += list(atlas.l0)
+            eqs += atlas.equilibria
+            pos, rot = np.vstack([np.reshape(pos, (-1, 3)), atlas.positions]), \
+                np.concatenate([np.reshape(rot, (-1, 3, 3)), atlas.rotations])
+            jac = np.concatenate([np.reshape(jac, (-1, 6, len(self.reference_l0))),
+                                  atlas.jacobians])
+        order = self._rank(np.asarray(l0s), np.asarray(pos), np.asarray(rot),
+                           np.asarray(jac), goal_pos, goal_rot, mode, count)
+        return [(np.array(l0s[i], dtype=float), eqs[i]) for i in order]
+
+    # ------------------------------------------------------------------ goals
+    def _reached(self, eq, goal_pos, goal_rot, mode):
+        if float(np.linalg.norm(eq.ee_position - goal_pos)) > self.position_tol:
+            return False
         if mode == POSITION:
-            return self.position_tol ** 2
-        return min(self.position_tol, self.rotation_weight * self.orientation_tol) ** 2
+            return True
+        _, tilt, twist = rotation_error(eq.ee_rotation, goal_rot)
+        return tilt <= self.orientation_tol and abs(twist) <= self.twist_tol
 
-    def atlas(self):
+    def _solve(self, goal_pos, goal_rot, mode, start_time):
         """
-        Return the reach atlas: quasi-static equilibria along ramps of rest lengths.
+        The best-ranked start first (few iterations), then the best-ranked atlas starts.
 
-        Built once on first use (about a thousand warm-started equilibria): pull direction
-        phi (every 30 deg) shortens actuator a by ``s cos(phi - 120 a deg)`` for s up to
-        ``atlas_reach`` in 1 mm steps, plus a common shortening; every 4th equilibrium is
-        kept as a start for goals the direct starts miss (the prototype's equilibria depend
-        on the path, and a least-squares path from the upright pose can run into the soft
-        regions where passive rims go slack).
+        Starts are the last goal's solution, the reference equilibrium and, once built, the
+        atlas; the second stage (which builds the atlas on first need) also ranks where the
+        first stage stopped.
         """
-        if self._atlas is not None:
-            return self._atlas
-        entries = []
-        angles = np.array([0.0, 2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0])
-        patterns = [-np.cos(phi - angles) for phi in np.radians(np.arange(0.0, 360.0, 30.0))]
-        patterns.append(-np.ones(3))
-        ref = self.ik.reference.config
-        for pattern in patterns:
-            eq, last_l0 = ref, None
-            for i, s_len in enumerate(np.arange(0.001, self.atlas_reach + 1e-12, 0.001)):
-                l0 = self.reference_l0 + s_len * pattern
-                start = eq if last_l0 is None else self.fs.predict(eq, last_l0, l0)
-                try:
-                    new = self.fs.solve_vectors(self.passive_l0, l0, start)
-                except ForwardStaticsError:
-                    break
-                last_l0 = l0
-                before = getattr(eq, 'ee_position', new.ee_position)
-                if np.linalg.norm(new.ee_position - before) > 0.01:
-                    break  # snapped: the branch ends here
-                eq = new
-                if i % 4 == 3:
-                    entries.append((l0, eq))
-        self._atlas = entries
-        return entries
-
-    def _atlas_starts(self, goal_pos, count=3):
-        entries = self.atlas()
-        if not entries:
-            return []
-        dist = [float(np.linalg.norm(eq.ee_position - goal_pos)) for _, eq in entries]
-        return [(entries[i][0].copy(), entries[i][1]) for i in np.argsort(dist)[:count]]
-
-    def _solve(self, goal_pos, goal_rot, mode, fd, start_time):
-        """Quick starts first, then the nearest atlas equilibria, then the reference."""
         best, error, total = None, None, 0
-        plan = [(l0, start, self.quick_iter) for l0, start in self._starts(fd)]
-        stage = 0
-        while plan or stage < 2:
-            if not plan:
-                stage += 1
-                if stage == 1 and self.use_atlas:
-                    plan = [(l0, st, self.max_iter) for l0, st in self._atlas_starts(goal_pos)]
-                elif stage == 2:
-                    plan = [(self.reference_l0.copy(), self.ik.reference.config,
-                             self.max_iter)]
-                continue
-            l0, start, cap = plan.pop(0)
-            try:
-                eq, l0, iters = self._lm(l0, start, goal_pos, goal_rot, mode, cap)
-            except ForwardStaticsError as exc:
-                error = exc
-                continue
-            total += iters
-            res, _, _ = self._residual(eq, goal_pos, goal_rot, mode)
-            cost = float(res @ res)
-            if best is None or cost < best[0]:
-                best = (cost, eq, l0)
-            if cost <= self._reachable_cost(mode):
-                break
+        cached = _ATLAS_CACHE.get(_fingerprint(self.model)) if self.use_atlas else None
+        starts = self._quick_starts()
+        plan = self._ranked(starts, goal_pos, goal_rot, mode, 1, cached)
+        for stage in range(2):
+            if stage == 1:
+                if not self.use_atlas:
+                    break
+                plan = self._ranked(starts, goal_pos, goal_rot, mode, self.atlas_starts,
+                                    self.atlas())
+            cap = self.quick_iter if stage == 0 else self.max_iter
+            for l0, eq in plan:
+                try:
+                    eq, l0, iters = self._lm(l0, eq, goal_pos, goal_rot, mode, cap)
+                except ForwardStaticsError as exc:
+                    error = exc
+                    continue
+                total += iters
+                res, _, _ = self._residual(eq, goal_pos, goal_rot, mode)
+                cost = float(res @ res)
+                if best is None or cost < best[0]:
+                    best = (cost, eq, l0)
+                if self._reached(eq, goal_pos, goal_rot, mode):
+                    return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
+                starts.append((l0, eq))
         if best is None:
             return self._failure(error, goal_pos, goal_rot, mode, start_time)
         _, eq, l0 = best
-        self._last, self._last_l0 = eq, l0.copy()
+        return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
+
+    def _finish(self, eq, l0, total, goal_pos, goal_rot, mode, start_time):
+        self._last, self._last_l0 = eq, np.array(l0, dtype=float)
         return self._result(eq, l0, total, goal_pos, goal_rot, mode, start_time)
 
     def _failure(self, exc, goal_pos, goal_rot, mode, start_time):
         quat = None if goal_rot is None else kinematics.matrix_to_quat(goal_rot).tolist()
+        code = getattr(exc, 'code', 'UNKNOWN')
         result = IKResult('SOLVER_ERROR', f'forward statics failed: {exc}', goal_pos.tolist(),
                           quat, self.model)
-        result.extra = {'ik': 'underactuated', 'mode': mode, 'forward_statics': exc.code}
+        result.extra = {'ik': 'underactuated', 'mode': mode, 'forward_statics': code}
         result.solve_time = time.perf_counter() - start_time
         return result
 
@@ -323,15 +463,19 @@ class UnderactuatedIK:
         pos_err = float(np.linalg.norm(eq.ee_position - goal_pos))
         if mode == POSITION:
             goal_rot = eq.ee_rotation
-        ori_err = kinematics.rotation_angle(eq.ee_rotation.T @ goal_rot)
+        ori_err, tilt_err, twist_err = rotation_error(eq.ee_rotation, goal_rot)
         reasons = []
         if pos_err > self.position_tol:
             reasons.append(f'position error {pos_err * 1000:.3f} mm > '
                            f'{self.position_tol * 1000:g} mm')
-        if mode == POSE and ori_err > self.orientation_tol:
-            reasons.append(f'orientation error {math.degrees(ori_err):.4f} deg > '
-                           f'{math.degrees(self.orientation_tol):.4g} deg (three cables set '
-                           'bend direction, bend angle and contraction, not twist)')
+        if mode == POSE and tilt_err > self.orientation_tol:
+            reasons.append(f'tilt error {math.degrees(tilt_err):.4f} deg > '
+                           f'{math.degrees(self.orientation_tol):.4g} deg')
+        if mode == POSE and abs(twist_err) > self.twist_tol:
+            reasons.append(f'twist error {math.degrees(twist_err):.4f} deg > '
+                           f'{math.degrees(self.twist_tol):.4g} deg (three cables set bend '
+                           'direction, bend angle and contraction; the twist follows from '
+                           'them)')
         tilt = kinematics.rotation_angle(_tilt_only(eq.ee_rotation))
         if tilt > model.limits['max_bend'] + 1e-9:
             reasons.append(f'bend {math.degrees(tilt):.2f} deg exceeds the limit '
@@ -355,6 +499,7 @@ class UnderactuatedIK:
         cables = model.cable_names
         result.extra = {
             'ik': 'underactuated', 'mode': mode, 'iterations': iters,
+            'tilt_error': tilt_err, 'twist_error': twist_err,
             'min_eigenvalue': eq.min_eigenvalue, 'max_force': eq.max_force,
             'max_moment': eq.max_moment,
             'slack_passive_cables': [cables[i] for i in np.flatnonzero(
@@ -381,41 +526,66 @@ class UnderactuatedIK:
                              eq.actuator_tensions, np.array(l0, dtype=float), bar_q,
                              residual, eq.iterations)
 
+    def _invalid(self, message, position, orientation, start):
+        result = IKResult('INVALID_GOAL', message, _as_list(position), _as_list(orientation),
+                          self.model)
+        result.extra = {'ik': 'underactuated'}
+        result.solve_time = time.perf_counter() - start
+        return result
+
     def solve_pose(self, position, orientation_xyzw, frame_id=BASE_FRAME, mode=POSE):
         """
         Solve for an end-effector pose goal in ``hedra_base``.
 
-        :param mode: ``pose`` (position and orientation, weighted) or ``position``
-            (position priority: the orientation is what the equilibrium gives)
-        :return: :class:`IKResult` (``extra['ik'] == 'underactuated'``)
+        :param mode: ``pose`` (position and orientation, weighted; reachable as the module
+            docstring says) or ``position`` (position priority: the orientation is what the
+            equilibrium gives)
+        :return: :class:`IKResult` (``extra['ik'] == 'underactuated'``, ``extra['tilt_error']``
+            and ``extra['twist_error']`` in rad)
         """
         start = time.perf_counter()
-        fd = self.ik.solve_pose(position, orientation_xyzw, frame_id)
-        if fd.code == 'INVALID_GOAL':
-            return fd
-        pos, _ = _vector(position, 3, 'position')
-        quat, _ = normalise_quaternion(orientation_xyzw)
-        rot = kinematics.quat_to_matrix(quat)
-        return self._solve(pos, rot, mode, fd, start)
+        if frame_id != BASE_FRAME:
+            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
+                                 position, orientation_xyzw, start)
+        pos, err = _vector(position, 3, 'position')
+        if err:
+            return self._invalid(err, position, orientation_xyzw, start)
+        quat, err = normalise_quaternion(orientation_xyzw)
+        if err:
+            return self._invalid(err, position, orientation_xyzw, start)
+        if mode == POSITION:
+            return self._solve(pos, None, POSITION, start)
+        return self._solve(pos, kinematics.quat_to_matrix(quat), mode, start)
 
     def solve_position(self, position, frame_id=BASE_FRAME):
         """Solve for an end-effector position goal (orientation free)."""
         start = time.perf_counter()
-        fd = self.ik.solve_position(position, frame_id)
-        if fd.code == 'INVALID_GOAL':
-            return fd
-        pos, _ = _vector(position, 3, 'position')
-        return self._solve(pos, None, POSITION, fd, start)
+        if frame_id != BASE_FRAME:
+            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
+                                 position, None, start)
+        pos, err = _vector(position, 3, 'position')
+        if err:
+            return self._invalid(err, position, None, start)
+        return self._solve(pos, None, POSITION, start)
 
     def solve_shape(self, bend, direction, twist=0.0, contraction=0.0):
-        """Solve for the pose of named shape parameters (pose mode; rad)."""
+        """Solve for the end-effector pose of named shape parameters (pose mode; rad)."""
         start = time.perf_counter()
-        fd = self.ik.solve_shape(bend, direction, twist, contraction)
-        if fd.code == 'INVALID_GOAL':
-            return fd
-        pos = np.asarray(fd.goal_position, dtype=float)
-        rot = kinematics.quat_to_matrix(fd.goal_orientation)
-        return self._solve(pos, rot, POSE, fd, start)
+        values, err = _vector([bend, direction, twist, contraction], 4, 'shape')
+        if err:
+            return self._invalid(err, None, None, start)
+        wanted = kinematics.shape_configuration(self.model, *(float(v) for v in values))
+        return self._solve(np.asarray(wanted.ee_position, dtype=float),
+                           np.asarray(wanted.ee_rotation, dtype=float), POSE, start)
+
+
+def _as_list(values):
+    if values is None:
+        return None
+    try:
+        return [float(v) for v in values]
+    except (TypeError, ValueError):
+        return list(values) if hasattr(values, '__iter__') else [values]
 
 
 def _tilt_only(rot):
