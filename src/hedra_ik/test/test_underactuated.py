@@ -69,14 +69,48 @@ def test_position_goals_reached_and_settle_in_sim(uik, index):
     assert report['ee']['error_vs_goal']['angle_rad'] <= math.radians(1.0)
 
 
-def test_pose_goal_reached(uik):
-    eq = _reachable(uik, DELTAS[1])
+@pytest.mark.parametrize('index', range(len(DELTAS)))
+def test_pose_goals_three_cables_reach_are_ok(uik, index):
+    """A pose that is an equilibrium of some rest lengths: OK, within 1e-6 m and 1e-6 rad."""
+    eq = _reachable(uik, DELTAS[index])
+    uik.forget()  # a cold goal
     result = uik.solve_pose(eq.ee_position, eq.ee_quat)
     assert result.code == 'OK', result.message
     assert result.position_error <= 1e-6 and result.orientation_error <= 1e-6
-    if check_document is not None:
+    assert result.extra['tilt_error'] <= 1e-6 and abs(result.extra['twist_error']) <= 1e-6
+    predicted = result.ee_pose()
+    assert np.linalg.norm(np.array(predicted['position']) - eq.ee_position) <= 1e-6
+    assert abs(abs(np.dot(predicted['orientation_xyzw'], eq.ee_quat)) - 1.0) <= 1e-12
+    rest = np.array([result.actuator_rest_lengths[a] for a in uik.model.actuator_names])
+    assert np.allclose(rest, uik.reference_l0 + DELTAS[index], atol=1e-6)
+    if index == 1 and check_document is not None:
         report = check_document(result.to_document(), as_built=True)
         assert report['ok'], report['reasons']
+
+
+@pytest.mark.parametrize('axis,what', [([0.0, 0.0, 1.0], 'twist'), ([1.0, 0.0, 0.0], 'tilt')])
+def test_pose_goal_off_the_reachable_set_is_unreachable(uik, axis, what):
+    """
+    A reachable pose turned 2 deg about the end-effector z axis (an independent twist) or x.
+
+    UNREACHABLE, the tilt and twist errors stated separately, and the nearest reachable pose
+    (least weighted cost: it trades position for orientation) as the best effort.
+    """
+    eq = _reachable(uik, DELTAS[1])
+    goal_rot = eq.ee_rotation @ kinematics.axis_angle_matrix(axis, math.radians(2.0))
+    result = uik.solve_pose(eq.ee_position, kinematics.matrix_to_quat(goal_rot))
+    assert result.code == 'UNREACHABLE' and not result.success
+    assert f'{what} error' in result.message
+    if what == 'twist':
+        assert 'twist follows from them' in result.message
+    doc = result.to_document()
+    assert doc['solution'] is not None
+    _check_equilibrium_of_document(uik, doc)
+    # nearer than the reachable pose the goal was turned from (cost 0.035 rad * w)
+    w = uik.rotation_weight
+    cost = result.position_error ** 2 + (w * result.orientation_error) ** 2
+    assert cost < (w * math.radians(2.0)) ** 2
+    assert result.orientation_error > 1e-6
 
 
 def test_twist_is_not_reachable(uik):
@@ -123,7 +157,7 @@ def test_large_bend_goals_reached_and_settle_in_sim(uik, phi_deg, s_len):
     for s in np.arange(0.001, s_len + 1e-12, 0.001):
         eq = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + s * pattern, eq)
     assert kinematics.rotation_angle(eq.ee_rotation) > math.radians(35.0)
-    uik._last = None  # a cold goal
+    uik.forget()  # a cold goal
     result = uik.solve_position(eq.ee_position)
     assert result.code == 'OK', result.message
     assert result.position_error <= 1e-6
