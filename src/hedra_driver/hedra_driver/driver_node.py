@@ -4,9 +4,13 @@ Lifecycle node ``driver_node``: streams actuator targets to the board and keeps 
 Transitions: configure loads the calibration, opens the port and handshakes (a failure fails
 the transition with the reason in the log); activate allows motion but does not enable the
 motors - the ``~/enable`` service does; deactivate disables the motors; cleanup closes the
-port.  All serial I/O runs in executor callbacks with bounded timeouts (one request/reply
-per cycle, at most ``reply_timeout · (retries + 1)``).  The safety rules are those of
-:mod:`hedra_driver.safety`; README.md lists topics, services and parameters.
+port.  Serial I/O is split-phase: executor callbacks write (an accepted command writes its
+SET_TARGETS at once; each ``cycle_rate`` tick writes SET_TARGETS or GET_STATUS as the
+keep-alive) and never wait for the reply, which the link's reader thread matches by SEQ; the
+next callback handles what arrived (NACK, faults) and declares the link lost after
+``reply_timeout · (retries + 1)`` without a reply.  Services and transitions still use
+blocking request/reply with that bound.  The safety rules are those of
+:mod:`hedra_driver.safety`; README.md lists topics, services, parameters and the threads.
 """
 
 import math

@@ -365,3 +365,93 @@ def test_status_keeps_its_rate_beside_slow_exchanges(tmp_path):
     finally:
         rig.board.set_reply_delay(0.0)
         rig.close()
+
+
+# ------------------------------------------------------------------ split-phase serial I/O
+
+def record_writes(rig):
+    """Record (time, type, requests in flight) of every frame the driver writes."""
+    writes = []
+    link = rig.node.link
+    link.on_write = lambda wire, t: writes.append((t, wire[3], link.in_flight))
+    return writes
+
+
+def board_targets(rig):
+    return [m.target for m in rig.board.logic.motors]
+
+
+def test_command_written_at_once_not_at_the_next_cycle(tmp_path):
+    """A 1 Hz cycle: the command's SET_TARGETS goes out long before the next tick."""
+    rig = Rig(tmp_path, cycle_rate=1.0, watchdog_ms=5000)
+    try:
+        rig.up()
+        assert rig.enable().success
+        # After one cycle (the rate limiter steps from the last send, not from nothing)
+        rig.spin_until(lambda: rig.node._last_cycle is not None, 1.5, 'first cycle')
+        rig.spin_for(0.05)
+        writes = record_writes(rig)
+        t0 = time.monotonic()
+        rig.cable(GOAL)
+        rig.spin_until(lambda: any(k == p.SET_TARGETS for _, k, _ in writes), 0.9,
+                       'SET_TARGETS written before the next 1 Hz cycle')
+        t_write = next(t for t, k, _ in writes if k == p.SET_TARGETS)
+        assert t_write - t0 < 0.5
+        # The board got it: its targets moved toward the goal (rate-limited step).
+        rest = [rig.counts(n, REST[n]) for n in ('a0', 'a1', 'a2')]
+        rig.spin_until(lambda: board_targets(rig)[:3] != rest, 0.5, 'board targets changed')
+        assert rig.node.link.timeouts == 0
+    finally:
+        rig.close()
+
+
+def test_command_does_not_wait_for_the_reply_in_flight(tmp_path):
+    """With slow replies the command is written while the cycle's request is unanswered."""
+    rig = Rig(tmp_path, cycle_rate=5.0, watchdog_ms=2000, reply_timeout=0.5, retries=0)
+    try:
+        rig.up()
+        assert rig.enable().success
+        rig.board.set_reply_delay(0.15)
+        writes = record_writes(rig)
+        rig.spin_until(lambda: rig.node.link.in_flight == 1, 2.0, 'a cycle request in flight')
+        rig.cable(GOAL)
+        rig.spin_until(lambda: any(k == p.SET_TARGETS for _, k, _ in writes), 1.0,
+                       'SET_TARGETS written')
+        _, _, in_flight = next(w for w in writes if w[1] == p.SET_TARGETS)
+        assert in_flight == 2, 'written while the earlier request still waited for its reply'
+        # Replies are still matched: both answered, none timed out, the motors get there.
+        rig.spin_until(lambda: rig.node.link.in_flight == 0 or
+                       rig.node.link.frames_received >= rig.node.link.frames_sent - 1,
+                       1.0, 'replies matched')
+        rig.spin_until(lambda: at(rig, GOAL, tol=5), 6.0, 'targets reached with slow replies')
+        assert rig.node.link.timeouts == 0 and rig.node.link.reconnects == 0
+        assert rig.state() == 'ENABLED'
+    finally:
+        rig.board.set_reply_delay(0.0)
+        rig.close()
+
+
+def test_link_loss_with_a_write_in_flight_reported_and_nothing_moves(rig):
+    rig.up()
+    enable_and_move(rig)
+    settled = rig.positions()
+    writes = record_writes(rig)
+    rig.statuses.clear()
+    rig.board.silence(0.6)  # the board drops what it gets from now on and answers nothing
+    far = {'a0': 0.305, 'a1': 0.295, 'a2': 0.305}
+    rig.cable(far)
+    rig.spin_until(lambda: any(k == p.SET_TARGETS for _, k, _ in writes), 1.0,
+                   'SET_TARGETS written')
+    t_write = next(t for t, k, _ in writes if k == p.SET_TARGETS)
+    rig.spin_until(lambda: any(m.driver_state == 'DISCONNECTED' for _, m in rig.statuses),
+                   1.0, 'DISCONNECTED reported')
+    reported = next(t for t, m in rig.statuses if m.driver_state == 'DISCONNECTED')
+    assert reported - t_write < 0.2, f'link loss reported {reported - t_write:.3f} s after'
+    assert rig.positions() == pytest.approx(settled, abs=3), 'the lost targets moved a motor'
+    lost_at = time.monotonic()
+    rig.spin_until(lambda: rig.state() == 'IDLE', 5.0, 'reconnected')
+    rig.spin_for(0.3)
+    assert not any(rig.enabled())
+    assert rig.positions() == pytest.approx(settled, abs=3)
+    assert not [t for t, k, _ in writes if k == p.SET_TARGETS and t > lost_at], \
+        'targets sent after the loss without ~/enable and a new command'

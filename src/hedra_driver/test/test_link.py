@@ -130,3 +130,71 @@ def test_survives_corrupted_bytes(board):
             assert poll_until(link)
     assert ok >= 90
     assert link.crc_errors + link.timeouts > 0, 'the faults were not injected'
+
+
+# ------------------------------------------------------------------ split-phase I/O
+
+def reader_threads():
+    import threading
+    return [t for t in threading.enumerate() if t.name.startswith('hedra-link-reader')]
+
+
+def test_send_returns_before_the_reply_and_replies_are_matched_by_seq(board):
+    link = connect(SerialLink(board.link, timeout=0.5))
+    board.set_reply_delay(0.2)
+    start = time.monotonic()
+    seq_a = link.send(p.SetTargets((1, 2, 3, 4)))
+    seq_b = link.send(p.Enable(0x10))  # NACK BAD_MOTOR
+    assert time.monotonic() - start < 0.1, 'send must not wait for the reply'
+    assert seq_a != seq_b and link.in_flight == 2
+    deadline = time.monotonic() + 3.0
+    done = []
+    while len(done) < 2 and time.monotonic() < deadline:
+        link.check()
+        done += link.take_completed()
+        time.sleep(0.01)
+    assert [type(req) for req, _ in done] == [p.SetTargets, p.Enable]
+    assert isinstance(done[0][1], p.Status)
+    assert done[1][1] == p.Nack(p.ENABLE, p.NACK_BAD_MOTOR)
+    assert link.in_flight == 0 and link.timeouts == 0 and link.nacks == 1
+    assert link.last_status is done[0][1]
+    board.set_reply_delay(0.0)
+    link.close()
+
+
+def test_blocking_request_beside_a_sent_request(board):
+    link = connect(SerialLink(board.link))
+    link.send(p.GetStatus())
+    assert link.request(p.Enable(0x1)) == p.Ack(p.ENABLE)
+    assert [type(r) for _, r in link.take_completed()] == [p.Status]
+    link.close()
+
+
+def test_silence_after_send_loses_the_link_within_200_ms(board):
+    link = connect(SerialLink(board.link, timeout=0.03, retries=2))
+    board.silence(0.5)
+    start = time.monotonic()
+    link.send(p.SetTargets((0, 0, 0, 0)))
+    with pytest.raises(LinkLost, match='no reply'):
+        while time.monotonic() - start < 1.0:
+            link.check()
+            time.sleep(0.005)
+    assert time.monotonic() - start < 0.2, 'loss must be detected within 200 ms'
+    assert link.state == DISCONNECTED and link.timeouts >= 1
+    assert not reader_threads(), 'the reader thread must be joined when the link closes'
+    assert poll_until(link, 3.0)
+
+
+def test_read_error_in_the_reader_is_a_link_loss_not_a_crash(board):
+    link = connect(SerialLink(board.link))
+    assert len(reader_threads()) == 1
+    board.hangup(0.3)
+    with pytest.raises(LinkLost):
+        for _ in range(100):
+            link.send(p.GetStatus())
+            time.sleep(0.01)
+    assert not reader_threads()
+    assert poll_until(link, 5.0), link.last_error
+    assert isinstance(link.request(p.GetStatus()), p.Status)
+    link.close()
+    assert not reader_threads()
