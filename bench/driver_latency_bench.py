@@ -2,38 +2,182 @@
 """
 Latency from a PoseStamped on /hedra/goal_pose to the SET_TARGETS bytes written, IK in loop.
 
-One process, one single-threaded executor: hedra_ik's ``IKNode`` (profile ``prototype``),
-hedra_driver's ``DriverNode`` and this bench's publisher; the mock board runs in its own
-process on a pty at 115200 baud.  The driver's ``SerialLink.on_write`` hook timestamps every
-frame as it is written.  Goals alternate every ``--period`` s between the upright reference
-pose and a pose 0.1 rad bent (both reachable, solved by the IK); the latency of a goal is
-from just before ``publish`` to the first SET_TARGETS written after it whose targets differ
-from the last ones written before it (the motors have settled by then).
+A split deployment, every part in its own process: the mock board (``hedra-mock-board`` on a
+pty at ``--baud``), hedra_driver's ``DriverNode`` (its own single-threaded executor, as its
+``main`` runs it), hedra_ik's ``IKNode`` with the force-density IK on the prototype (the
+profile ``config/prototype_force_density.yaml`` when hedra_ik has the ``ik`` field, else the
+built-in ``prototype``; the IK process checks that its solver is the QP ``IKSolver``), and
+this bench's publisher.  Times are ``time.monotonic()`` (CLOCK_MONOTONIC, one clock for all
+processes on Linux): just before ``publish`` in the bench, and in the driver process at
+``SerialLink.on_write`` right after the frame is written to the port.
+
+Goals alternate every ``--period`` s between the upright reference pose and a pose 0.1 rad
+bent (both solved); the latency of a goal is from its publish to the first SET_TARGETS written
+after it whose targets differ from the last ones written before it (the motors have settled
+by then).  Reported in the same run:
+
+- ``ik hop``: publish -> the CableCommand received by a subscriber in the bench process
+  (IK solve plus two DDS hops: the floor any driver sees);
+- ``driver``: publish -> SET_TARGETS written, with this checkout's driver;
+- ``baseline`` (``--baseline-rev REV``, default the commit before split-phase I/O): the same
+  measurement with the driver code of ``REV`` (``git archive`` into a temporary directory),
+  so the ratio compares both drivers on the same machine at the same time.
 
 Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 200``
 """
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
-from geometry_msgs.msg import PoseStamped
-from hedra_driver import protocol as p
-from hedra_driver.driver_node import DriverNode
-from hedra_ik.ik_node import IKNode
-from hedra_ik.solver import IKSolver
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
-from std_srvs.srv import SetBool
-import yaml
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+BASELINE_REV = '28c8db8~1'  # the last driver with blocking request/reply on the cycle path
+FD_PROFILE = 'prototype_force_density.yaml'
 
+
+# ---------------------------------------------------------------------- IK (shared)
+
+def force_density_profile():
+    """Return the IK profile argument that selects the force-density QP on the prototype."""
+    try:
+        import hedra_ik.underactuated  # noqa: F401 - newer hedra_ik: the profile's ik field
+    except ImportError:
+        return 'prototype'  # older hedra_ik: the built-in prototype is the QP
+    from ament_index_python.packages import get_package_share_directory
+    for base in (os.path.join(get_package_share_directory('hedra_ik'), 'config'),
+                 os.path.join(ROOT, 'src', 'hedra_ik', 'config')):
+        path = os.path.join(base, FD_PROFILE)
+        if os.path.exists(path):
+            return path
+    raise SystemExit(f'no {FD_PROFILE}: cannot select the force-density IK')
+
+
+def make_solver(profile):
+    """Return the force-density solver of ``profile`` (refuses any other IK)."""
+    from hedra_ik.solver import IKSolver
+    try:
+        from hedra_ik.underactuated import solver_for
+        solver = solver_for(profile)
+    except ImportError:
+        solver = IKSolver(profile)
+    if type(solver) is not IKSolver:
+        raise SystemExit(f'profile {profile} does not select the force-density IK '
+                         f'({type(solver).__name__})')
+    return solver
+
+
+def wait_for_stdin_eof():
+    """Return an Event set when stdin closes (the parent says stop)."""
+    done = threading.Event()
+
+    def reader():
+        sys.stdin.read()
+        done.set()
+    threading.Thread(target=reader, daemon=True).start()
+    return done
+
+
+# ---------------------------------------------------------------------- roles
+
+def role_ik(args):
+    """IK process: IKNode with the force-density IK, spun until stdin closes."""
+    import rclpy
+    from hedra_ik.ik_node import IKNode
+    from hedra_ik.solver import IKSolver
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    rclpy.init()
+    node = IKNode(parameter_overrides=[Parameter('profile', value=args.profile)])
+    if type(node.solver) is not IKSolver:
+        print(f'ERR IK is {type(node.solver).__name__}, not the force-density IKSolver',
+              flush=True)
+        raise SystemExit(1)
+    calls = []
+    on_goal = node._on_goal
+
+    def timed(msg):  # the subscription holds the bound method: wrap what it calls
+        t0 = time.monotonic()
+        on_goal(msg)
+        calls.append((t0, time.monotonic()))
+    node._goal_sub.callback = timed
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    done = wait_for_stdin_eof()
+    print(f'READY ik {type(node.solver).__name__} {node.solver.model.name}', flush=True)
+    while not done.is_set():
+        ex.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    with open(args.out, 'w') as f:
+        json.dump(calls, f)
+
+
+def role_driver(args):
+    """Driver process: DriverNode configured and active; SET_TARGETS writes to ``--out``."""
+    import rclpy
+    from hedra_driver import protocol as p
+    from hedra_driver.driver_node import DriverNode
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    rclpy.init()
+    drv = DriverNode(parameter_overrides=[
+        Parameter('port', value=args.port), Parameter('baud', value=args.baud),
+        Parameter('calibration_file', value=args.calibration)])
+    writes = []
+    try:
+        from rclpy.lifecycle import TransitionCallbackReturn
+        if drv.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            print('ERR configure failed', flush=True)
+            raise SystemExit(1)
+        drv.trigger_activate()
+
+        def hook(wire, t):
+            if wire[3] == p.SET_TARGETS:
+                writes.append((t, wire[5:-2].hex()))
+        drv.link.on_write = hook
+        entered = []
+        for kind, entity in drv._entities:
+            if kind == 'subscription' and entity.topic_name == '/hedra/cable_command':
+                on_command = entity.callback
+
+                def timed(msg, on_command=on_command):
+                    entered.append(time.monotonic())
+                    on_command(msg)
+                entity.callback = timed
+        ex = SingleThreadedExecutor()
+        ex.add_node(drv)
+        done = wait_for_stdin_eof()
+        import hedra_driver
+        print(f'READY driver {os.path.dirname(hedra_driver.__file__)}', flush=True)
+        while not done.is_set():
+            ex.spin_once(timeout_sec=0.05)
+        counters = {k: getattr(drv.link, k) for k in (
+            'frames_sent', 'frames_received', 'timeouts', 'reconnects', 'crc_errors')}
+        counters['state'] = drv.safety.state
+    finally:
+        try:
+            drv.safety.deactivate()
+            drv._stop_motors('bench end')
+            drv._release()
+        except Exception:  # noqa: B902 - best effort on the way out
+            pass
+        drv.destroy_node()
+        rclpy.try_shutdown()
+    with open(args.out, 'w') as f:
+        json.dump({'writes': writes, 'counters': counters, 'entered': entered}, f)
+
+
+# ---------------------------------------------------------------------- the bench
 
 def calibration(path, rest):
+    import yaml
     acts = {name: {'motor': i, 'pulley_radius': 0.006, 'rest_length_at_zero': rest,
                    'min_rest_length': rest - 0.05, 'max_rest_length': rest + 0.05,
                    'max_cable_speed': 0.03}
@@ -42,86 +186,215 @@ def calibration(path, rest):
         yaml.safe_dump({'schema': 'hedra.calibration/1', 'actuators': acts}, f)
 
 
+def start(cmd, env=None, what='process'):
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env=env)
+    line = proc.stdout.readline()
+    if not line.startswith(('PTY ', 'READY')):
+        proc.kill()
+        raise SystemExit(f'{what} printed {line!r}')
+    return proc, line.strip()
+
+
+def stop(proc):
+    try:
+        proc.stdin.close()
+        proc.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def percentiles(values_ms):
+    got = sorted(values_ms)
+    if not got:
+        return None
+    return {'n': len(got), 'p50': statistics.median(got),
+            'p90': got[int(0.9 * (len(got) - 1))], 'p99': got[int(0.99 * (len(got) - 1))],
+            'max': got[-1]}
+
+
+def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
+    """One measurement with the driver code on ``driver_pythonpath`` (None: this checkout)."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from hedra_msgs.msg import CableCommand
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_srvs.srv import SetBool
+
+    link, cal = os.path.join(tmp, f'board-{label}'), os.path.join(tmp, 'cal.yaml')
+    out = os.path.join(tmp, f'writes-{label}.json')
+    me = os.path.abspath(__file__)
+    board, _ = start([sys.executable, '-m', 'hedra_driver.mock_board', '--link', link,
+                      '--baud', str(args.baud)], what='mock board')
+    env = dict(os.environ)
+    if driver_pythonpath:
+        env['PYTHONPATH'] = driver_pythonpath + os.pathsep + env.get('PYTHONPATH', '')
+    driver, ready = start([sys.executable, me, '--role', 'driver', '--port', link,
+                           '--baud', str(args.baud), '--calibration', cal, '--out', out],
+                          env=env, what='driver')
+    print(f'# {label}: {ready}', flush=True)
+    ik_out = os.path.join(tmp, f'ik-{label}.json')
+    ik, ready_ik = start([sys.executable, me, '--role', 'ik', '--profile', profile,
+                          '--out', ik_out], what='ik')
+    print(f'# {label}: {ready_ik}', flush=True)
+    node = rclpy.create_node(f'driver_latency_bench_{label}')
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE)
+    goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', qos)
+    commands = []
+    node.create_subscription(CableCommand, '/hedra/cable_command',
+                             lambda m: commands.append(time.monotonic()), qos)
+    enable = node.create_client(SetBool, '/driver_node/enable')
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    pubs = []
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not (
+                goal_pub.get_subscription_count() >= 1 and
+                node.count_publishers('/hedra/cable_command') >= 1 and
+                node.count_subscribers('/hedra/cable_command') >= 2 and
+                enable.service_is_ready()):
+            ex.spin_once(timeout_sec=0.05)
+        assert enable.wait_for_service(timeout_sec=5.0), 'no /driver_node/enable'
+        fut = enable.call_async(SetBool.Request(data=True))
+        ex.spin_until_future_complete(fut, timeout_sec=10.0)
+        assert fut.result() is not None and fut.result().success, fut.result()
+        for k in range(args.goals + 2):
+            res = poses[k % 2]
+            msg = PoseStamped()
+            msg.header.frame_id = 'hedra_base'
+            msg.header.stamp = node.get_clock().now().to_msg()
+            (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) = \
+                res.goal_position
+            (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+             msg.pose.orientation.w) = res.goal_orientation
+            t_pub = time.monotonic()
+            goal_pub.publish(msg)
+            pubs.append(t_pub)
+            end = t_pub + args.period
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=max(0.0, min(0.01, end - time.monotonic())))
+    finally:
+        node.destroy_node()
+        stop(ik)
+        stop(driver)
+        stop(board)
+    with open(out) as f:
+        data = json.load(f)
+    writes = data['writes']
+    with open(ik_out) as f:
+        ik_calls = json.load(f)
+    driver_ms, hop_ms, missing = [], [], 0
+    to_ik_ms, in_ik_ms, after_ik_ms, to_drv_ms, in_drv_ms = [], [], [], [], []
+    entered = data.get('entered', [])
+    for k, t_pub in enumerate(pubs):
+        if k < 2:
+            continue  # the first two goals warm up the solver and the link
+        end = pubs[k + 1] if k + 1 < len(pubs) else t_pub + args.period
+        before = [w for t, w in writes if t < t_pub]
+        last = before[-1] if before else ''
+        first = next((t for t, w in writes if t_pub <= t < end and w != last), None)
+        if first is None:
+            missing += 1
+        else:
+            driver_ms.append((first - t_pub) * 1e3)
+        hop = next((t for t in commands if t_pub <= t < end), None)
+        if hop is not None:
+            hop_ms.append((hop - t_pub) * 1e3)
+        call = next(((a, b) for a, b in ik_calls if t_pub <= a < end), None)
+        if call is not None:
+            to_ik_ms.append((call[0] - t_pub) * 1e3)
+            in_ik_ms.append((call[1] - call[0]) * 1e3)
+            if first is not None:
+                after_ik_ms.append((first - call[1]) * 1e3)
+            cb = next((t for t in entered if call[0] <= t < end), None)
+            if cb is not None:
+                to_drv_ms.append((cb - call[1]) * 1e3)
+                if first is not None:
+                    in_drv_ms.append((first - cb) * 1e3)
+    return {'label': label, 'driver': percentiles(driver_ms), 'hop': percentiles(hop_ms),
+            'to_ik': percentiles(to_ik_ms), 'in_ik': percentiles(in_ik_ms),
+            'after_ik': percentiles(after_ik_ms), 'to_drv': percentiles(to_drv_ms),
+            'in_drv': percentiles(in_drv_ms),
+            'missing': missing, 'goals': len(pubs) - 2, 'counters': data['counters']}
+
+
+def row(name, st):
+    if st is None:
+        return f'| {name} | 0 | - | - | - | - |'
+    return (f"| {name} | {st['n']} | {st['p50']:.2f} | {st['p90']:.2f} | {st['p99']:.2f} | "
+            f"{st['max']:.2f} |")
+
+
+def baseline_tree(rev, tmp):
+    """Extract hedra_driver's Python package at ``rev``; return its PYTHONPATH entry."""
+    dest = os.path.join(tmp, 'baseline')
+    os.makedirs(dest)
+    archive = subprocess.run(['git', '-C', ROOT, 'archive', rev, 'src/hedra_driver/hedra_driver'],
+                             check=True, capture_output=True).stdout
+    subprocess.run(['tar', '-x', '-C', dest], input=archive, check=True)
+    return os.path.join(dest, 'src', 'hedra_driver')
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     ap.add_argument('--goals', type=int, default=200)
     ap.add_argument('--period', type=float, default=0.25)
     ap.add_argument('--baud', type=int, default=115200)
+    ap.add_argument('--baseline-rev', default=BASELINE_REV,
+                    help='git revision of the baseline driver ("none": skip the baseline)')
+    ap.add_argument('--role', choices=['bench', 'ik', 'driver'], default='bench')
+    ap.add_argument('--port')
+    ap.add_argument('--calibration')
+    ap.add_argument('--out')
+    ap.add_argument('--profile')
     args = ap.parse_args()
-    os.environ['ROS_DOMAIN_ID'] = str(200 + os.getpid() % 30)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    solver = IKSolver('prototype')
+    if args.role == 'ik':
+        return role_ik(args)
+    if args.role == 'driver':
+        return role_driver(args)
+    os.environ['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID') or str(200 + os.getpid() % 30)
+    import rclpy
+    profile = force_density_profile()
+    solver = make_solver(profile)
     poses = [solver.solve_shape(b, 0.0) for b in (0.0, 0.1)]
     assert all(r.success for r in poses)
-    tmp = tempfile.mkdtemp()
-    link, cal = os.path.join(tmp, 'board'), os.path.join(tmp, 'cal.yaml')
-    calibration(cal, poses[0].actuator_rest_lengths['a0'])
-    board = subprocess.Popen([sys.executable, '-m', 'hedra_driver.mock_board', '--link', link,
-                              '--baud', str(args.baud)], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True)
-    board.stdout.readline()
-    rclpy.init()
-    ik = IKNode(parameter_overrides=[Parameter('profile', value='prototype')])
-    drv = DriverNode(parameter_overrides=[
-        Parameter('port', value=link), Parameter('baud', value=args.baud),
-        Parameter('calibration_file', value=cal)])
-    bench = rclpy.create_node('driver_latency_bench')
-    goal_pub = bench.create_publisher(PoseStamped, '/hedra/goal_pose', 1)
-    enable = bench.create_client(SetBool, '/driver_node/enable')
-    ex = SingleThreadedExecutor()
-    for n in (ik, drv, bench):
-        ex.add_node(n)
-    writes = []
-    try:
-        assert drv.trigger_configure().value == 1 or drv.link.connected
-        drv.trigger_activate()
-        drv.link.on_write = lambda wire, t: writes.append((t, wire)) \
-            if wire[3] == p.SET_TARGETS else None
-        fut = enable.call_async(SetBool.Request(data=True))
-        ex.spin_until_future_complete(fut, timeout_sec=10.0)
-        assert fut.result().success, fut.result().message
-        latencies = []
-        for k in range(args.goals + 2):
-            res = poses[k % 2]
-            msg = PoseStamped()
-            msg.header.frame_id = 'hedra_base'
-            msg.header.stamp = bench.get_clock().now().to_msg()
-            (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) = \
-                res.goal_position
-            (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
-             msg.pose.orientation.w) = res.goal_orientation
-            before = writes[-1][1][5:-2] if writes else b''
-            n_before = len(writes)
-            t_pub = time.monotonic()
-            goal_pub.publish(msg)
-            first = None
-            end = t_pub + args.period
-            while time.monotonic() < end:
-                ex.spin_once(timeout_sec=0.001)
-                if first is None:
-                    for t, wire in writes[n_before:]:
-                        if t >= t_pub and wire[5:-2] != before:
-                            first = t
-                            break
-            if k >= 2:  # the first two goals warm up the solver and the link
-                latencies.append(None if first is None else first - t_pub)
-        got = sorted(x * 1e3 for x in latencies if x is not None)
-        missing = sum(x is None for x in latencies)
-        print(f'goals {len(latencies)}, answered {len(got)}, none {missing}')
-        print(f'latency ms: p50 {statistics.median(got):.2f}  p90 {got[int(0.9 * len(got))]:.2f}'
-              f'  p99 {got[min(len(got) - 1, int(0.99 * len(got)))]:.2f}  max {got[-1]:.2f}')
-    finally:
-        for n in (ik, drv, bench):
-            try:
-                if n is drv:
-                    drv._stop_motors('bench end')
-                    drv._release()
-                n.destroy_node()
-            except Exception:  # noqa: B902
-                pass
-        rclpy.try_shutdown()
-        board.stdin.close()
-        board.wait(timeout=10)
+    with tempfile.TemporaryDirectory() as tmp:
+        calibration(os.path.join(tmp, 'cal.yaml'), poses[0].actuator_rest_lengths['a0'])
+        rclpy.init()
+        try:
+            results = [run_pass(args, tmp, 'driver', None, poses, profile)]
+            if args.baseline_rev != 'none':
+                results.append(run_pass(args, tmp, 'baseline',
+                                        baseline_tree(args.baseline_rev, tmp), poses, profile))
+        finally:
+            rclpy.try_shutdown()
+    load = os.getloadavg()
+    print(f'# {args.baud} baud, {args.goals} goals every {args.period} s, IK profile '
+          f'{os.path.basename(profile)} ({type(solver).__name__}); load average '
+          f'{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
+    print('| measurement | n | p50 ms | p90 ms | p99 ms | max ms |')
+    print('|---|---|---|---|---|---|')
+    for r in results:
+        name = 'this driver' if r['label'] == 'driver' else f'baseline {args.baseline_rev}'
+        print(row(f'{name}: goal -> SET_TARGETS written', r['driver']))
+        print(row(f'{name} run: goal -> CableCommand (ik hop)', r['hop']))
+        print(row(f'{name} run: publish -> IK callback starts', r['to_ik']))
+        print(row(f'{name} run: IK callback (solve + publish)', r['in_ik']))
+        print(row(f'{name}: IK callback returns -> SET_TARGETS written', r['after_ik']))
+        print(row(f'{name}: IK callback returns -> driver callback starts', r['to_drv']))
+        print(row(f'{name}: driver callback starts -> SET_TARGETS written', r['in_drv']))
+    for r in results:
+        print(f"# {r['label']}: goals {r['goals']}, no SET_TARGETS {r['missing']}, "
+              f"driver {r['counters']}")
+    if len(results) == 2 and results[0]['driver'] and results[1]['driver']:
+        new, old = results[0]['driver'], results[1]['driver']
+        print(f"# ratio this/baseline: p50 {new['p50'] / old['p50']:.2f}, "
+              f"p99 {new['p99'] / old['p99']:.2f}, max {new['max'] / old['max']:.2f}")
 
 
 if __name__ == '__main__':

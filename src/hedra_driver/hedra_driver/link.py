@@ -117,6 +117,7 @@ class SerialLink:
         self.on_write: Optional[Callable[[bytes, float], None]] = None  # for benchmarks
         # Shared with the reader thread, guarded by _lock.
         self._lock = threading.Lock()
+        self._answered = threading.Condition(self._lock)  # notified on each completed send
         self._pending: 'OrderedDict[int, _Pending]' = OrderedDict()
         self._completed: Deque[Tuple[p.Message, p.Message]] = deque(maxlen=64)
         self._fault: Optional[str] = None
@@ -309,6 +310,7 @@ class SerialLink:
             self._fault = why
         for entry in self._pending.values():
             entry.event.set()
+        self._answered.notify_all()
 
     def _dispatch(self, frame: p.Frame, now: float) -> None:
         """Match one received frame to its request (called with the lock held)."""
@@ -354,6 +356,7 @@ class SerialLink:
         entry.reply = reply
         if not entry.waited:
             self._completed.append((entry.msg, reply))
+            self._answered.notify_all()
         entry.event.set()
 
     def _status_problem(self, status: p.Status) -> str:
@@ -405,6 +408,13 @@ class SerialLink:
             done = list(self._completed)
             self._completed.clear()
         return done
+
+    def wait_completed(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until a sent request has been answered; True if one has."""
+        with self._answered:
+            if not self._completed and self._fault is None:
+                self._answered.wait(timeout)
+            return bool(self._completed)
 
     def request(self, msg: p.Message) -> p.Message:
         """Send ``msg``, return its reply (ACK/NACK/STATUS/HELLO); raises LinkLost."""
