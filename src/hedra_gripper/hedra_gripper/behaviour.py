@@ -22,7 +22,12 @@ While closing, the command leads the measured aperture by ``closing_lead``
 (never past the goal), plus up to another ``closing_lead`` while the jaws move
 (speed x ``LEAD_HORIZON`` for the feedback delay), so that a blocked finger never
 leaves the motor's position loop with a large error (the board would latch a STALL fault
-after 500 ms of saturated output).  At a stall the board's position loop turns
+after 500 ms of saturated output).  That speed term is for free motion only: it is dropped
+once a sample's tension reaches half the force limit below, since a speed lead carried into
+the contact with a soft object is squeezed into it (at ``max_effort`` 4 N the soft ball took
+9.4 N of tension against the board's 5 N current limit; the limiter cut the duty to ~0, the
+loaded jaws back-drove the motor with a current still above the limit, and OVERCURRENT
+latched after 100 ms).  At a stall the board's position loop turns
 that lead into motor current (tension ~ lead), so the lead is the force command:
 whenever a new sample's tension is above ``stall_effort_fraction`` of
 ``max_effort`` the lead is scaled down by limit / tension (and recovers at
@@ -305,6 +310,8 @@ class GraspBehaviour:
             # stops of near-zero speed and current spikes that look like a stall.
             horizon = min(max(m.age, LEAD_HORIZON), 0.5)
             ahead = min(cfg.closing_lead, max(0.0, -self._velocity * horizon))
+            if m.effort >= 0.5 * cfg.stall_effort_fraction * max_effort:
+                ahead = 0.0  # in contact: no speed lead (module docstring)
             base = m.aperture - ahead
             if self._lead_scale < 1.0:
                 # Force-limited: lead from the innermost aperture seen since the limit was
