@@ -62,6 +62,8 @@ FLOAT_PARAMETERS = {
     'hold_squeeze': (0.0015, 'm of aperture commanded inside the stall point', (0.0, 0.02)),
     'hold_backoff_speed': (0.01, 'm/s of aperture: the fastest the hold loop moves the '
                            'command', (0.0, 0.5)),
+    'hold_gain': (3.0e-4, 'm/s of aperture per N of tension outside the hold band: the '
+                  'integral gain of the hold loop (at most hold_backoff_speed)', (0.0, 0.01)),
     'hold_release_fraction': (0.8, 'fraction of max_effort below which the hold squeezes '
                               'again', (0.0, 0.99)),
     'effort_time_constant': (0.05, 's, low-pass of the tension while holding', (0.0, 1.0)),
@@ -96,7 +98,8 @@ BOOL_PARAMETERS = {
 BEHAVIOUR_PARAMETERS = (
     'goal_tolerance', 'stall_velocity_threshold', 'stall_timeout', 'stall_effort_threshold',
     'stall_effort_fraction', 'allow_stalling', 'closing_lead', 'hold_squeeze',
-    'hold_backoff_speed', 'hold_release_fraction', 'effort_time_constant', 'goal_timeout')
+    'hold_backoff_speed', 'hold_gain', 'hold_release_fraction', 'effort_time_constant',
+    'goal_timeout')
 STRING_PARAMETERS = {
     'profile_path': ('', 'gripper profile YAML (empty: share/hedra_gripper/config/'
                      'gripper.yaml)'),

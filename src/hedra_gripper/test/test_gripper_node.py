@@ -230,3 +230,9 @@ def test_parameters_at_run_time(rig):
     out_of_range, = r.node.set_parameters([Parameter('stall_timeout', value=-1.0)])
     assert not out_of_range.successful
     assert r.node.behaviour.config.stall_timeout == 0.25
+    gain, = r.node.set_parameters([Parameter('hold_gain', value=1.0e-3)])
+    assert gain.successful and r.node.behaviour.config.hold_gain == 1.0e-3
+    descriptor, = r.node.describe_parameters(['hold_gain'])
+    assert descriptor.description and descriptor.floating_point_range
+    too_fast, = r.node.set_parameters([Parameter('hold_gain', value=1.0)])
+    assert not too_fast.successful and r.node.behaviour.config.hold_gain == 1.0e-3
