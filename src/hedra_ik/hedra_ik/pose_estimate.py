@@ -3,9 +3,18 @@ Pose estimate from the encoders: actuator rest lengths -> where the robot has se
 
 The driver publishes every actuator's clustered rest length (m) as the ``position`` of
 ``/hedra/joint_states``. With the passive cables at their as-built rest lengths, the
-forward-statics equilibrium for those rest lengths, warm-started from the previous estimate
-(so it follows the branch the robot is on), gives every body's pose and the end-effector
-pose. No rclpy here; :mod:`hedra_ik.estimate_node` is the ROS wrapper.
+forward-statics equilibrium for those rest lengths gives every body's pose and the
+end-effector pose. No rclpy here; :mod:`hedra_ik.estimate_node` is the ROS wrapper.
+
+The same rest lengths can hold the prototype in more than one stable equilibrium (the
+branch depends on the path), so the estimate follows the robot's path: from the last
+estimate (or, cold, from the upright reference equilibrium, as the robot is assembled) it
+moves the rest lengths in steps of at most ``max_step`` (first-order predicted warm
+starts), and a step whose end-effector lands farther from its linear prediction than
+``branch_tol`` plus half the predicted motion is a *branch jump*: it is split in halves
+down to ``min_step``, and only a jump that survives that (the branch really ends there:
+the robot snaps too) is accepted. At 100 Hz joint states the change is far below
+``max_step``: one warm solve and the check.
 """
 
 from dataclasses import dataclass
@@ -42,14 +51,19 @@ class Estimate:
 
 
 class PoseEstimator:
-    """Warm-started forward statics of one robot, fed actuator rest lengths."""
+    """Forward statics of one robot fed actuator rest lengths, following the robot's branch."""
 
-    def __init__(self, profile='prototype', overrides=None, **fs_options):
+    def __init__(self, profile='prototype', overrides=None, max_step=0.002, min_step=0.00025,
+                 branch_tol=1e-3, **fs_options):
         """
         Build the model (as-built passive lengths from its reference solution).
 
         :param profile: an :class:`UnderactuatedIK`, an :class:`hedra_ik.solver.IKSolver`,
             or a profile name/dict
+        :param max_step: largest rest-length change per continuation step, m
+        :param min_step: a branch jump is accepted once the step is this small, m
+        :param branch_tol: end-effector distance from the linear prediction that counts as a
+            branch jump (plus half the predicted motion), m
         :param fs_options: options of :class:`hedra_ik.forward_statics.ForwardStatics`
         """
         if isinstance(profile, UnderactuatedIK):
@@ -57,8 +71,13 @@ class PoseEstimator:
         else:
             self.uik = UnderactuatedIK(profile, overrides, **fs_options)
         self.model = self.uik.model
+        self.max_step = max_step
+        self.min_step = min_step
+        self.branch_tol = branch_tol
         self.last = None
         self._last_l0 = None
+        self.jumps = 0  # accepted branch jumps (snaps) so far
+        self.rejected = 0  # jumps avoided by smaller steps so far
 
     def rest_lengths_from_joint_state(self, names, positions):
         """
@@ -76,39 +95,87 @@ class PoseEstimator:
         return out
 
     def reset(self):
-        """Forget the warm start (the next estimate starts from the reference pose)."""
+        """Forget the last estimate (the next one follows a path from the upright pose)."""
         self.last = None
         self._last_l0 = None
+
+    def seed(self, equilibrium, actuator_rest_lengths):
+        """
+        Continue from a known equilibrium, e.g. the IK's predicted one for its command.
+
+        :param equilibrium: a :class:`ForwardStaticsResult` at ``actuator_rest_lengths``
+        """
+        self.last = equilibrium
+        self._last_l0 = np.asarray(actuator_rest_lengths, dtype=float).copy()
+
+    def _step(self, eq, l0_from, l0_to):
+        """Return (equilibrium at l0_to warm from eq, jumped) for one continuation step."""
+        fs = self.uik.fs
+        dxi = fs.rest_length_jacobian(eq)
+        change = l0_to - l0_from
+        step = dxi @ change
+        new = fs.solve_vectors(self.uik.passive_l0, l0_to,
+                               fs._apply(eq.rotations, eq.positions, fs._clip(step)))
+        predicted = (eq.ee_jacobian(self.model.h) @ step)[:3]
+        miss = float(np.linalg.norm(new.ee_position - eq.ee_position - predicted))
+        return new, miss > 0.5 * float(np.linalg.norm(predicted)) + self.branch_tol
+
+    def _follow(self, eq, l0_from, l0_to):
+        """Move an equilibrium from l0_from to l0_to in checked steps (see the module)."""
+        todo = [l0_to]
+        span = float(np.max(np.abs(l0_to - l0_from)))
+        count = max(1, int(np.ceil(span / self.max_step - 1e-9)))
+        todo = [l0_from + (l0_to - l0_from) * (k / count) for k in range(count, 0, -1)]
+        while todo:
+            target = todo.pop()
+            new, jumped = self._step(eq, l0_from, target)
+            if jumped and float(np.max(np.abs(target - l0_from))) > self.min_step:
+                todo.extend([target, 0.5 * (l0_from + target)])
+                self.rejected += 1
+                continue
+            if jumped:
+                self.jumps += 1
+            eq, l0_from = new, target
+        return eq
 
     def estimate(self, actuator_rest_lengths):
         """
         Estimate body and end-effector poses for actuator rest lengths (m, model order).
 
-        Warm-started from the last estimate moved to first order by the rest-length change
-        (:meth:`ForwardStatics.predict`), then from the last estimate itself, then from the
-        reference configuration. A failure keeps the last good estimate as the warm start.
+        Followed from the last estimate (cold: from the reference equilibrium) in checked
+        steps; when that fails (no equilibrium on the way) a direct solve from the last
+        estimate, then from the reference pose. A failure keeps the last good estimate.
         """
         start_time = time.perf_counter()
         l0 = np.asarray(actuator_rest_lengths, dtype=float).reshape(-1)
-        starts = [self.uik.ik.reference.config]
+        uik = self.uik
         if self.last is not None:
-            starts.insert(0, self.last)
-            if self._last_l0 is not None and np.all(np.isfinite(l0)) and \
-                    l0.shape == self._last_l0.shape:
-                starts.insert(0, self.uik.fs.predict(self.last, self._last_l0, l0))
+            eq0, l0_0 = self.last, self._last_l0
+        else:
+            eq0, l0_0 = uik.reference_eq, uik.reference_l0
         error = None
-        for start in starts:
+        eq = None
+        if l0.shape == l0_0.shape and np.all(np.isfinite(l0)) and np.all(l0 > 0.0):
             try:
-                eq = self.uik.fs.solve_vectors(self.uik.passive_l0, l0, start)
+                eq = self._follow(eq0, l0_0, l0)
             except ForwardStaticsError as exc:
                 error = exc
-                continue
-            self.last, self._last_l0 = eq, l0.copy()
-            config = self.uik.equilibrium_configuration(eq)
-            statics = self.uik.equilibrium_statics(eq, l0, config)
-            result = IKResult('OK', '', eq.ee_position.tolist(), eq.ee_quat.tolist(),
-                              self.model, config=config, statics=statics)
-            result.residual = statics.residual
-            result.solve_time = time.perf_counter() - start_time
-            return Estimate(True, 'OK', '', l0, result.solve_time, result, eq)
-        return Estimate(False, error.code, str(error), l0, time.perf_counter() - start_time)
+        for start in ([self.last] if self.last is not None else []) + \
+                [uik.ik.reference.config]:
+            if eq is not None:
+                break
+            try:
+                eq = uik.fs.solve_vectors(uik.passive_l0, l0, start)
+            except ForwardStaticsError as exc:
+                error = exc
+        if eq is None:
+            return Estimate(False, error.code, str(error), l0,
+                            time.perf_counter() - start_time)
+        self.last, self._last_l0 = eq, l0.copy()
+        config = uik.equilibrium_configuration(eq)
+        statics = uik.equilibrium_statics(eq, l0, config)
+        result = IKResult('OK', '', eq.ee_position.tolist(), eq.ee_quat.tolist(),
+                          self.model, config=config, statics=statics)
+        result.residual = statics.residual
+        result.solve_time = time.perf_counter() - start_time
+        return Estimate(True, 'OK', '', l0, result.solve_time, result, eq)

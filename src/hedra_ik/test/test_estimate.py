@@ -66,3 +66,39 @@ def test_joint_state_mapping_and_bad_values(estimator):
     finally:
         uik.passive_l0 = saved
         estimator.reset()
+
+
+def _ramp(uik, target, step=0.001):
+    """Return the quasi-static equilibrium: rest lengths ramped from the reference in 1 mm."""
+    eq, last = uik.reference_eq, uik.reference_l0
+    count = int(np.ceil(np.abs(target - last).max() / step))
+    for k in range(1, count + 1):
+        l0 = uik.reference_l0 + (target - uik.reference_l0) * k / count
+        eq = uik.fs.solve_vectors(uik.passive_l0, l0, uik.fs.predict(eq, last, l0))
+        last = l0
+    return eq
+
+
+@pytest.mark.parametrize('cold', [True, False])
+def test_estimate_follows_the_branch_from_upright(estimator, cold):
+    """
+    Rest lengths 30 mm away along pull direction 200 deg: more than one equilibrium.
+
+    A Newton solve straight from the upright pose lands on another branch (tens of mm
+    away); the estimate follows the rest lengths from the upright reference (cold) or from
+    the last estimate (a sudden jump of the joint state) in checked steps, and agrees with
+    the quasi-static ramp a robot moved slowly along.
+    """
+    uik = estimator.uik
+    angles = np.radians([0.0, 120.0, -120.0])
+    target = uik.reference_l0 - 0.03 * np.cos(np.radians(200.0) - angles)
+    ramp = _ramp(uik, target)
+    direct = uik.fs.solve_vectors(uik.passive_l0, target, uik.ik.reference.config)
+    assert np.linalg.norm(direct.ee_position - ramp.ee_position) > 0.01  # a real trap
+    estimator.reset()
+    if not cold:
+        assert estimator.estimate(uik.reference_l0 + 1e-4).ok
+    est = estimator.estimate(target)
+    assert est.ok, est.message
+    assert np.linalg.norm(est.ee_position - ramp.ee_position) <= 1e-6
+    estimator.reset()
