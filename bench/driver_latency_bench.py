@@ -126,6 +126,8 @@ def role_driver(args):
     from hedra_driver.driver_node import DriverNode
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
+    if os.environ.get('BENCH_SWITCH_INTERVAL'):
+        sys.setswitchinterval(float(os.environ['BENCH_SWITCH_INTERVAL']))
     rclpy.init()
     drv = DriverNode(parameter_overrides=[
         Parameter('port', value=args.port), Parameter('baud', value=args.baud),
@@ -142,6 +144,15 @@ def role_driver(args):
             if wire[3] == p.SET_TARGETS:
                 writes.append((t, wire[5:-2].hex()))
         drv.link.on_write = hook
+        deferred = []
+        if hasattr(drv, '_send_now'):
+            send_now = drv._send_now
+
+            def counted():
+                n = len(writes)
+                send_now()
+                deferred.append(len(writes) == n)
+            drv._send_now = counted
         entered = []
         for kind, entity in drv._entities:
             if kind == 'subscription' and entity.topic_name == '/hedra/cable_command':
@@ -161,6 +172,8 @@ def role_driver(args):
         counters = {k: getattr(drv.link, k) for k in (
             'frames_sent', 'frames_received', 'timeouts', 'reconnects', 'crc_errors')}
         counters['state'] = drv.safety.state
+        counters['commands_deferred_to_the_cycle'] = sum(deferred)
+        counters['commands'] = len(deferred)
     finally:
         try:
             drv.safety.deactivate()

@@ -39,9 +39,12 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE)
 
-# Requests written whose replies are still due: a command is written at once below this, else
-# the next cycle sends it (at 115200 baud a STATUS takes 4.8 ms: this bounds the reply backlog).
-MAX_IN_FLIGHT = 2
+# Requests written whose replies are still due (each STATUS takes 4.8 ms on the wire at
+# 115200 baud: these bound the reply backlog well inside reply_timeout).  A cycle tick writes
+# only below CYCLE_IN_FLIGHT; an accepted command is written at once below COMMAND_IN_FLIGHT,
+# else the next tick sends its targets.
+CYCLE_IN_FLIGHT = 2
+COMMAND_IN_FLIGHT = 4
 
 LINK_STATES = {CONNECTED: BoardStatus.LINK_CONNECTED, CONNECTING: BoardStatus.LINK_CONNECTING}
 
@@ -315,7 +318,7 @@ class DriverNode(LifecycleNode):
         if self._last_cycle is not None and \
                 self._now() - self._last_cycle < 0.5 / self.param('cycle_rate'):
             return  # a command was sent moments ago: keep the link at about cycle_rate
-        if self.link.in_flight >= MAX_IN_FLIGHT:
+        if self.link.in_flight >= CYCLE_IN_FLIGHT:
             return  # replies are late; check() declares the loss if they stay away
         self._send_cycle()
 
@@ -323,8 +326,8 @@ class DriverNode(LifecycleNode):
         """After an accepted command: write its targets at once (split-phase, no wait)."""
         if self.link is None or not self.link.connected or not self._service_link():
             return
-        if not self.safety.may_move or self.link.in_flight >= MAX_IN_FLIGHT:
-            return  # the next cycle sends the goals (MAX_IN_FLIGHT bounds the reply backlog)
+        if not self.safety.may_move or self.link.in_flight >= COMMAND_IN_FLIGHT:
+            return  # the next cycle sends the goals
         self._send_cycle()
 
     def _service_link(self) -> bool:
