@@ -94,6 +94,7 @@ gripper_node:
     hold_backoff_speed: 0.01    # m/s of aperture: the fastest the hold loop moves the command,
                                 # either way (it moves at hold_gain x the tension's distance
                                 # from the band's middle; gripper)
+    hold_gain: 0.0003           # m/s of aperture per N outside the hold band (gripper)
     hold_release_fraction: 0.8  # fraction of max_effort below which it squeezes again
     effort_time_constant: 0.05  # s, low-pass of the tension while holding (gripper)
     goal_timeout: 10.0          # s before a goal neither reached nor stalled aborts

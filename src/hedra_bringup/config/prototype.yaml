@@ -77,7 +77,10 @@ gripper_node:
     stall_effort_fraction: 0.9  # fraction of max_effort that counts as a load (gripper)
     closing_lead: 0.0015        # m of aperture the command leads the measurement (gripper)
     hold_squeeze: 0.0015        # m of aperture commanded inside the stall point (gripper)
-    hold_backoff_speed: 0.01    # m/s of aperture the hold opens at above max_effort (gripper)
+    hold_backoff_speed: 0.01    # m/s of aperture: the fastest the hold loop moves the command,
+                                # either way (it moves at hold_gain x the tension's distance
+                                # from the band's middle; gripper)
+    hold_gain: 0.0003           # m/s of aperture per N outside the hold band (gripper)
     hold_release_fraction: 0.8  # fraction of max_effort below which it squeezes again
     effort_time_constant: 0.05  # s, low-pass of the tension while holding (gripper)
     goal_timeout: 10.0          # s before a goal neither reached nor stalled aborts
