@@ -12,12 +12,18 @@ Everything for N = 6 on the ``prototype`` profile (passive cables as built), in 
   (BFGS) on the same energy and the same analytic gradient (rotation vectors about the
   start, gradient mapped through the left Jacobian of SO(3)), gtol = the force tolerance;
 - underactuated IK: ``UnderactuatedIK.solve_position`` on goals that are equilibria of a
-  smooth actuator trajectory (reachable by construction), solved in order; baseline
-  ``scipy.optimize.least_squares`` (method ``lm``, finite-difference Jacobian) on the same
-  residual with the same warm-started forward statics;
+  smooth actuator trajectory (reachable by construction), solved in order; cold random
+  goals (position and pose mode; the reach atlas built once before, its time reported);
+  pose goals turned 2 deg about the end-effector axis (an independent twist: UNREACHABLE,
+  the whole search runs); baseline ``scipy.optimize.least_squares`` (method ``lm``,
+  finite-difference Jacobian) on the same position residual with the same warm-started
+  forward statics, from the reference rest lengths;
 - pose estimate: ``PoseEstimator.estimate`` per 100 Hz joint state of that trajectory
-  (in-process: per-call latency against the 10 ms period); with ``--ros``, also
-  estimate_node over rclpy: JointState published at 100 Hz for 5 s, PoseStamped counted.
+  (in-process: per-call latency against the 10 ms period) and cold (no history: followed
+  from the upright pose); with ``--ros``, also estimate_node over rclpy: JointState
+  published at 100 Hz for 5 s, PoseStamped counted.
+
+``--workspace`` prints only the quasi-static reach table instead.
 """
 
 import argparse
@@ -33,6 +39,7 @@ from scipy.optimize import least_squares, minimize
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, '..', 'src', 'hedra_ik'))
 
+from hedra_ik import kinematics  # noqa: E402
 from hedra_ik.forward_statics import exp_so3, skew  # noqa: E402
 from hedra_ik.pose_estimate import PoseEstimator  # noqa: E402
 from hedra_ik.underactuated import UnderactuatedIK  # noqa: E402
@@ -128,7 +135,7 @@ def bench_ik(uik, lengths, rows):
         eq = uik.fs.solve_vectors(uik.passive_l0, act, eq)
         goals.append(eq.ee_position.copy())
     times, errs, codes = [], [], {}
-    uik._last = None
+    uik.forget()
     for goal in goals:
         t0 = time.perf_counter()
         result = uik.solve_position(goal)
@@ -139,40 +146,62 @@ def bench_ik(uik, lengths, rows):
                  *stats(times), f'codes {codes}, max error {max(errs):.1e} m'))
     # cold goals anywhere in +-15 mm of rest length (tilts to ~25 deg), atlas built first
     t0 = time.perf_counter()
-    uik.atlas()
+    atlas = uik.atlas()
     atlas_time = time.perf_counter() - t0
     rng = np.random.default_rng(7)
-    c_times, c_codes, c_errs, snapped = [], {}, [], 0
-    while len(c_times) < 20:
+    cold, snapped = [], 0
+    while len(cold) < 20:
         delta = rng.uniform(-0.015, 0.015, 3)
-        eq = uik.ik.reference.config
+        eq = uik.reference_eq
         jump = 0.0
         for s in np.linspace(0.0, 1.0, 16)[1:]:
             new = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + s * delta, eq)
-            if hasattr(eq, 'ee_position'):
-                jump = max(jump, float(np.linalg.norm(new.ee_position - eq.ee_position)))
+            jump = max(jump, float(np.linalg.norm(new.ee_position - eq.ee_position)))
             eq = new
         if jump > 0.005:  # the ramp snapped (fell to another branch): not quasi-static
             snapped += 1
             continue
-        uik._last = None
+        cold.append(eq)
+    for mode in ('position', 'pose'):
+        c_times, c_codes, c_errs = [], {}, []
+        for eq in cold:
+            uik.forget()
+            t0 = time.perf_counter()
+            if mode == 'position':
+                result = uik.solve_position(eq.ee_position)
+            else:
+                result = uik.solve_pose(eq.ee_position, eq.ee_quat)
+            c_times.append(time.perf_counter() - t0)
+            c_codes[result.code] = c_codes.get(result.code, 0) + 1
+            c_errs.append((result.position_error, result.orientation_error))
+        err = max(e[0] for e in c_errs)
+        note = f'codes {c_codes}, max position error {err:.1e} m'
+        if mode == 'pose':
+            note += f', orientation {max(e[1] for e in c_errs):.1e} rad'
+        else:
+            note += (f'; atlas ({len(atlas)} entries) built once before: '
+                     f'{atlas_time * 1e3:.0f} ms; {snapped} drawn goals skipped (their ramp '
+                     'snapped > 5 mm in a 1/15 step)')
+        rows.append((f'underactuated IK, cold random goals, {mode} mode (dL0 within '
+                     '+-15 mm)', len(c_times), *stats(c_times), note))
+    t_times, t_codes = [], {}
+    for eq in cold[:10]:
+        turn = kinematics.axis_angle_matrix([0.0, 0.0, 1.0], math.radians(2.0))
+        turned = eq.ee_rotation @ turn
+        uik.forget()
         t0 = time.perf_counter()
-        result = uik.solve_position(eq.ee_position)
-        c_times.append(time.perf_counter() - t0)
-        c_codes[result.code] = c_codes.get(result.code, 0) + 1
-        c_errs.append(result.position_error)
-    rows.append(('underactuated IK, cold random goals (dL0 within +-15 mm)', len(c_times),
-                 *stats(c_times), f'codes {c_codes}, max error {max(c_errs):.1e} m; '
-                 f'atlas built once before: {atlas_time * 1e3:.0f} ms; {snapped} drawn goals '
-                 'skipped (their ramp snapped > 5 mm in a 1 mm step)'))
+        result = uik.solve_pose(eq.ee_position, kinematics.matrix_to_quat(turned))
+        t_times.append(time.perf_counter() - t0)
+        t_codes[result.code] = t_codes.get(result.code, 0) + 1
+    rows.append(('underactuated IK, the cold pose goals turned 2 deg about the ee axis',
+                 len(t_times), *stats(t_times), f'codes {t_codes} (independent twist)'))
     # baseline: least_squares with finite differences on the same residual
     b_times, b_errs = [], []
     subset = goals[::max(1, len(goals) // 15)]
     for goal in subset:
-        start = {'eq': uik.ik.reference.config}
+        start = {'eq': uik.reference_eq}
         t0 = time.perf_counter()
-        fd = uik.ik.solve_position(goal)
-        x0 = np.array([fd.actuator_rest_lengths[a] for a in uik.model.actuator_names])
+        x0 = uik.reference_l0.copy()
 
         def residual(x, goal=goal, start=start):
             e = uik.fs.solve_vectors(uik.passive_l0, x, start['eq'])
@@ -183,9 +212,18 @@ def bench_ik(uik, lengths, rows):
                             max_nfev=400)
         b_times.append(time.perf_counter() - t0)
         b_errs.append(float(np.linalg.norm(out.fun)))
-    rows.append(('scipy least_squares (lm, finite differences), same residual',
-                 len(b_times), *stats(b_times), f'max error {max(b_errs):.1e} m'))
-    return stats(times)[0], stats(b_times)[0], codes
+    rows.append(('scipy least_squares (lm, finite differences), same residual, from the '
+                 'reference', len(b_times), *stats(b_times), f'max error {max(b_errs):.1e} m'))
+    uik.forget()
+    cold_ik = []
+    for goal in subset:
+        uik.forget()
+        t0 = time.perf_counter()
+        uik.solve_position(goal)
+        cold_ik.append(time.perf_counter() - t0)
+    rows.append(('underactuated IK, the same goals cold (no last solution)', len(cold_ik),
+                 *stats(cold_ik), ''))
+    return stats(times)[0], stats(b_times)[0], stats(cold_ik)[0]
 
 
 def bench_estimate(uik, lengths, rows):
@@ -200,6 +238,14 @@ def bench_estimate(uik, lengths, rows):
     over = sum(t > 0.010 for t in times)
     rows.append(('pose estimate per joint state (in-process)', len(times), *stats(times),
                  f'{over} over the 10 ms period of 100 Hz'))
+    cold = []
+    for act in lengths[::10]:
+        est.reset()
+        t0 = time.perf_counter()
+        assert est.estimate(act).ok
+        cold.append(time.perf_counter() - t0)
+    rows.append(('pose estimate, cold (followed from upright in <= 2 mm steps)', len(cold),
+                 *stats(cold), ''))
     return times
 
 
@@ -318,7 +364,7 @@ def main():
     lengths = trajectory(uik, args.samples)
     rows = []
     fw, fc, fs_scipy = bench_forward(uik, lengths, rows)
-    ik, ik_scipy, _ = bench_ik(uik, trajectory(uik, args.goals), rows)
+    ik, ik_scipy, ik_cold = bench_ik(uik, trajectory(uik, args.goals), rows)
     bench_estimate(uik, lengths, rows)
     ros = bench_ros(trajectory(uik, 500)) if args.ros else None
     load1 = os.getloadavg()
@@ -334,7 +380,8 @@ def main():
     print()
     print(f'Ratios (p50): scipy BFGS / Newton cold {fs_scipy / fc:.1f}x, '
           f'/ Newton warm {fs_scipy / fw:.1f}x; least_squares-FD / underactuated IK '
-          f'{ik_scipy / ik:.1f}x.')
+          f'{ik_scipy / ik:.1f}x (goals in order), {ik_scipy / ik_cold:.1f}x (same goals '
+          'cold).')
     if ros is not None:
         sent, got, rate = ros
         print(f'estimate_node over rclpy: {sent} JointState sent at 100 Hz over 5 s, {got} '

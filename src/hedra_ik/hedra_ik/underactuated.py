@@ -374,7 +374,7 @@ class UnderactuatedIK:
         return list(np.argsort(cost)[:count])
 
     def _quick_starts(self):
-        """The last goal's solution (if any) and the reference equilibrium."""
+        """Return the last goal's solution (if any) and the reference equilibrium."""
         starts = [(self.reference_l0.copy(), self.reference_eq)]
         if self._last is not None:
             starts.insert(0, (self._last_l0.copy(), self._last))
@@ -409,7 +409,7 @@ class UnderactuatedIK:
 
     def _solve(self, goal_pos, goal_rot, mode, start_time):
         """
-        The best-ranked start first (few iterations), then the best-ranked atlas starts.
+        Solve from the best-ranked start (few iterations), then the best-ranked atlas starts.
 
         Starts are the last goal's solution, the reference equilibrium and, once built, the
         atlas; the second stage (which builds the atlas on first need) also ranks where the
@@ -439,11 +439,28 @@ class UnderactuatedIK:
                     best = (cost, eq, l0)
                 if self._reached(eq, goal_pos, goal_rot, mode):
                     return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
+                if self._stationary(eq, goal_pos, goal_rot, mode):
+                    # a least-squares minimum off the goal: the nearest reachable pose from
+                    # the best-ranked start (other starts would cost ~40 iterations each)
+                    _, eq, l0 = best
+                    return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
                 starts.append((l0, eq))
         if best is None:
             return self._failure(error, goal_pos, goal_rot, mode, start_time)
         _, eq, l0 = best
         return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
+
+    def _stationary(self, eq, goal_pos, goal_rot, mode, tol=1e-6):
+        """
+        Return True at a least-squares minimum: the residual orthogonal to what L0 moves.
+
+        ``|J^T r| <= tol |J| |r|`` with ``J = d residual / dL0`` (a slack or untaut
+        actuator's rows included), i.e. no direction of the rest lengths reduces the cost.
+        """
+        res, jac_x, direct = self._residual(eq, goal_pos, goal_rot, mode)
+        jac = jac_x @ self.fs.rest_length_jacobian(eq) + direct
+        scale = float(np.linalg.norm(jac)) * float(np.linalg.norm(res))
+        return scale > 0.0 and float(np.linalg.norm(jac.T @ res)) <= tol * scale
 
     def _finish(self, eq, l0, total, goal_pos, goal_rot, mode, start_time):
         self._last, self._last_l0 = eq, np.array(l0, dtype=float)

@@ -46,11 +46,12 @@ def test_estimate_follows_simulated_robot(proto):
 
 def test_cold_estimate_follows_simulated_robot(proto):
     """
-    The simulated robot bent 30 mm along pull direction 200 deg in 5 mm steps, then a fresh
-    estimator (no history: e.g. estimate_node started late) sees only the final rest lengths.
+    A fresh estimator matches the simulated robot bent 30 mm along pull direction 200 deg.
 
-    A Newton solve from the upright pose lands 55 mm away on another branch; the estimate
-    follows the rest lengths from upright and matches the physics.
+    The robot moved there in 5 mm steps; the estimator (no history: e.g. estimate_node
+    started late) sees only the final rest lengths. A Newton solve from the upright pose
+    lands 55 mm away on another branch; the estimate follows the rest lengths from upright
+    and matches the physics.
     """
     uik = UnderactuatedIK(proto)
     sim = mjcf.HedraSim(proto.model)
