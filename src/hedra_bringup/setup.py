@@ -24,7 +24,6 @@ setup(
     entry_points={
         'console_scripts': [
             'hedra-bringup = hedra_bringup.bringup:main',
-            'hedra-bringup-sim-board = hedra_bringup.sim_board:main',
             'hedra-demo = hedra_bringup.demo:main',
         ],
     },

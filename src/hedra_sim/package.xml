@@ -14,6 +14,7 @@
   <exec_depend>hedra_msgs</exec_depend>
   <exec_depend>hedra_ik</exec_depend>
   <exec_depend>hedra_driver</exec_depend>
+  <exec_depend>hedra_gripper</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-mujoco-pip</exec_depend>

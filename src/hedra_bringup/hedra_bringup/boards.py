@@ -2,11 +2,11 @@
 Stand-in boards as child processes (plain Python, no rclpy).
 
 :class:`BoardProcess` starts ``hedra-mock-board`` (hedra_driver) or
-``hedra-bringup-sim-board`` (this package: hedra_sim's simulated robot with the gripper and
-an object between its jaws) in its own session, reads its ``PTY <path>`` first line, keeps
-its stdin open (both boards exit when it closes) and stops and reaps it.  The modules are
-started with ``python -m`` so that the same interpreter and paths are used with or without
-``install/`` on PATH.
+``hedra-sim-board`` (hedra_sim: the MuJoCo robot, with the gripper and an object
+between its jaws when the calibration names a gripper) in its own session, reads its
+``PTY <path>`` first line, keeps its stdin open (both boards exit when it closes) and stops
+and reaps it.  The modules are started with ``python -m`` so that the same interpreter and
+paths are used with or without ``install/`` on PATH.
 """
 
 import os
@@ -17,9 +17,9 @@ import sys
 import threading
 import time
 
-MODULES = {'mock': 'hedra_driver.mock_board', 'sim': 'hedra_bringup.sim_board'}
+MODULES = {'mock': 'hedra_driver.mock_board', 'sim': 'hedra_sim.sim_board'}
 EXECUTABLES = {'mock': ('hedra_driver', 'hedra-mock-board'),
-               'sim': ('hedra_bringup', 'hedra-bringup-sim-board')}
+               'sim': ('hedra_sim', 'hedra-sim-board')}
 
 
 class BoardError(RuntimeError):

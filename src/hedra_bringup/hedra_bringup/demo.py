@@ -3,7 +3,7 @@
 
 Starts the whole graph in this process (:class:`hedra_bringup.graph.HedraGraph`: ik_node,
 driver_node, gripper_node) on the MuJoCo robot of hedra_sim behind the serial protocol
-(``hedra-bringup-sim-board``, a ball between the gripper's jaws), enables the motors and,
+(``hedra-sim-board``, a ball between the gripper's jaws), enables the motors and,
 as a planner would, sends end-effector goals on ``/hedra/goal_pose`` and grasp goals on
 ``/hedra/gripper/grasp``.  Each phase is judged on the simulation's ground truth
 (``/hedra/sim/ee_pose``): within 5 mm and 2 degrees of the goal, held for ``hold`` s (the

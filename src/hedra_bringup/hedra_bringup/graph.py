@@ -45,7 +45,7 @@ class HedraGraph:
 
         :param profile: bringup profile name (``paper_sim``, ``prototype``) or YAML path
         :param hardware: ``real`` (open ``port``), ``mock`` (hedra-mock-board) or ``sim``
-            (hedra-bringup-sim-board: MuJoCo robot)
+            (hedra-sim-board: MuJoCo robot)
         :param port: serial device for ``real`` (default: the profile's ``port``)
         :param baud: override of the profile's baud rate
         :param enable: enable the motors once the driver is active
@@ -88,9 +88,10 @@ class HedraGraph:
             args = ['--baud', self.baud, '--motors', max(4, motors)]
         else:
             # 250 Hz board loop (the firmware's is 500 Hz): the Python position loops of 46
-            # motors at 500 Hz cost as much as the physics on this 2-core machine.
+            # motors at 500 Hz cost as much as the physics on this 2-core machine.  Markers
+            # of 45 cables at 2 Hz (the bringup's rate; hedra-sim-board's default is 10 Hz).
             args = ['--profile', self.profile_name, '--calibration', self.calibration_file,
-                    '--baud', self.baud, '--loop-hz', 250, '--ros']
+                    '--baud', self.baud, '--loop-hz', 250, '--ros', '--marker-rate', 2]
         self.board = BoardProcess(self.hardware, args + self.board_args,
                                   log_path=os.path.join(self.log_dir, 'board.log'),
                                   start_timeout=120.0)

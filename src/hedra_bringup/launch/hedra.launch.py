@@ -85,9 +85,10 @@ def _graph(context):
             name='hedra_mock_board', output='screen')
     elif hardware == 'sim':
         board = ExecuteProcess(
-            cmd=[_lib_executable(package='hedra_bringup', executable='hedra-bringup-sim-board'),
+            cmd=[_lib_executable(package='hedra_sim', executable='hedra-sim-board'),
                  '--profile', ik_profile, '--calibration', calibration, '--link', port,
-                 '--baud', baud, '--ros', '--no-stdin'],
+                 '--baud', baud, '--loop-hz', '500', '--ros', '--marker-rate', '2',
+                 '--no-stdin'],
             name='hedra_sim_board', output='screen')
     else:
         board = None

@@ -66,7 +66,7 @@ def test_every_executable_is_a_console_script_of_its_package():
             pairs.add((kw['package'], kw['executable']))
     expected = {('hedra_ik', 'ik_node'), ('hedra_driver', 'driver_node'),
                 ('hedra_gripper', 'gripper_node'), ('hedra_driver', 'hedra-mock-board'),
-                ('hedra_bringup', 'hedra-bringup-sim-board')}
+                ('hedra_sim', 'hedra-sim-board')}
     assert expected <= pairs, sorted(pairs)
     missing = [f'{pkg}/{exe}' for pkg, exe in sorted(pairs) if exe not in console_scripts(pkg)]
     assert not missing, f'not a console script of its package: {missing}'
@@ -105,7 +105,7 @@ def test_setup_installs_the_launch_file_and_configs():
     assert "glob('launch/*.launch.py')" in text and "glob('config/*.yaml')" in text
 
 
-@pytest.mark.parametrize('exe', ['hedra-mock-board', 'hedra-bringup-sim-board'])
+@pytest.mark.parametrize('exe', ['hedra-mock-board', 'hedra-sim-board'])
 def test_board_commands_keep_running_without_stdin(exe):
     """Both boards exit when stdin closes; under launch stdin may be closed at once."""
     commands = [node for node in ast.walk(_tree()) if isinstance(node, ast.List) and any(

@@ -18,17 +18,23 @@ Per actuator of the profile, one motor (:class:`CableMotorPlant`, a
   with ``tension_per_amp = kt * gear_ratio * efficiency / pulley_radius``;
 - the 156:1 gearbox holds with the bridge off (as the driver's plant does).
 
-paper_sim has one motor per cable (45); prototype has a0 a1 a2, and motor 3 is the gripper
-when the calibration names a ``gripper`` actuator and hedra_gripper is installed.
-Passive cables keep their as-built rest lengths (the IK's reference solution).
+paper_sim has one motor per cable (45); prototype has a0 a1 a2.  The motor after them is
+the gripper when the calibration names a ``gripper`` actuator (a generated one does for the
+prototype, or with ``--gripper``; hedra_bringup's ``paper_sim_calibration.yaml``: motor 45)
+and hedra_gripper is installed: hedra_gripper's :class:`GripperPlant` (motor, spool,
+linkage, spring, at most one object), not a MuJoCo body, so the arm's physics does not feel
+it.  Passive cables keep their as-built rest lengths (the IK's reference solution).
 
 Executable ``hedra-sim-board``: prints ``PTY <path>`` first (like ``hedra-mock-board``),
-then serves until stdin closes or SIGTERM.  The board runs on the wall clock; when the
-machine cannot keep up it gives up time (:class:`LaggingClock`) rather than stalling its
-replies.  Stdin takes the mock board's fault commands plus ``stats`` (prints
-``STATS sim_time=.. ticks=.. rtf=.. dropped=..``: the real-time factor achieved and the
-wall time given up) and ``pose`` (the ground-truth end-effector pose).  With ``--ros`` it
-also publishes ``/hedra/sim/ee_pose`` and ``/hedra/sim/markers``.
+then serves until stdin closes (unless ``--no-stdin``), SIGTERM or the parent dies.  The
+board runs on the wall clock; when the machine cannot keep up it gives up time
+(:class:`LaggingClock`) rather than stalling its replies.  ``--object ball|toy`` puts an
+object between the gripper's jaws at start.  Stdin takes the mock board's fault commands
+plus ``stats`` (prints ``STATS sim_time=.. ticks=.. rtf=.. dropped=..``: the real-time
+factor achieved and the wall time given up), ``pose`` (the ground-truth end-effector pose),
+``nodes`` (``NODES`` and the 4N node positions, m), ``tensions`` (``TENSIONS name=N ...``
+of every cable tendon) and ``object ball|toy|nothing``.  With ``--ros`` it also publishes
+``/hedra/sim/ee_pose`` and ``/hedra/sim/markers``.
 """
 
 import argparse
@@ -62,6 +68,9 @@ DEFAULT_DRIVE = {
 GEAR_RATIO = 156.0
 COUNTS_PER_REV = 20
 MAX_CABLE_SPEED = 0.03  # m/s
+DRIVE_KEYS = ('pulley_radius', 'kt', 'efficiency', 'stall_current', 'no_load_speed',
+              'max_current')
+OBJECTS = ('ball', 'toy', 'nothing')  # hedra_gripper.plant presets
 
 
 def drive_parameters(profile_name, **overrides):
@@ -157,7 +166,7 @@ class SimRobot:
     """The MuJoCo robot and its motor plants, advanced by the board's loop."""
 
     def __init__(self, profile='paper_sim', calibration=None, drive=None, settle_time=5.0,
-                 safety=0.5):
+                 safety=0.5, gripper=None):
         """
         Build the physics, the calibration and the plants; settle in the reference pose.
 
@@ -168,6 +177,9 @@ class SimRobot:
         :param settle_time: longest settle before serving, s
         :param safety: time step as a fraction of the stability limit (0.5: omega dt = 1,
             half the explicit limit; see :func:`hedra_sim.mjcf.estimate_timestep`)
+        :param gripper: whether a generated calibration gets a gripper motor (None: the
+            prototype's does when hedra_gripper is installed); a given calibration has one
+            when it names a ``gripper`` actuator
         """
         solver = IKSolver(RobotModel.from_profile(profile))
         self.robot = solver.model
@@ -177,7 +189,8 @@ class SimRobot:
         if calibration is None:
             self.calibration_doc = sim_calibration(
                 self.robot, self.reference.actuator_rest_lengths, self.drive,
-                gripper=self.robot.name == 'prototype' and _gripper_plant() is not None)
+                gripper=(self.robot.name == 'prototype' if gripper is None else gripper)
+                and _gripper_plant() is not None)
             calibration = parse_calibration(self.calibration_doc, '<hedra_sim>')
         self.calibration = calibration
         by_name = calibration.by_name()
@@ -332,6 +345,12 @@ def build_parser():
     ap.add_argument('--calibration', help='hedra.calibration/1 YAML to use (default: generate)')
     ap.add_argument('--write-calibration', metavar='FILE',
                     help='write the calibration in use to FILE (give it to driver_node)')
+    ap.add_argument('--gripper', action='store_true',
+                    help='generate the calibration with a gripper motor on the next motor '
+                    '(default: the prototype only); with --calibration, check that it names '
+                    'a gripper actuator')
+    ap.add_argument('--object', default='nothing', choices=OBJECTS,
+                    help='object between the gripper\'s jaws at start (hedra_gripper presets)')
     ap.add_argument('--baud', type=int, default=1000000, help='pacing rate, bit/s')
     ap.add_argument('--link', help='keep this symlink pointing at the pty')
     ap.add_argument('--loop-hz', type=int, default=250,
@@ -343,24 +362,73 @@ def build_parser():
     ap.add_argument('--ros', action='store_true',
                     help='publish /hedra/sim/ee_pose and /hedra/sim/markers')
     ap.add_argument('--ros-rate', type=float, default=30.0, help='ee_pose rate, Hz')
-    ap.add_argument('--no-stdin', action='store_true', help='do not read commands from stdin')
-    for key in ('pulley_radius', 'kt', 'efficiency', 'stall_current', 'no_load_speed',
-                'max_current'):
+    ap.add_argument('--marker-rate', type=float, default=10.0,
+                    help='/hedra/sim/markers rate, Hz')
+    ap.add_argument('--no-stdin', action='store_true',
+                    help='do not read commands from stdin (and do not exit on its EOF)')
+    for key in DRIVE_KEYS:
         ap.add_argument('--' + key.replace('_', '-'), type=float, default=None,
                         help=f'drive train: {key} (default per profile)')
     return ap
 
 
-def main(argv=None):
-    """Run the simulated board until stdin closes or SIGTERM."""
-    args = build_parser().parse_args(argv)
-    out_lock = threading.Lock()
-    drive = drive_parameters(
-        RobotModel.from_profile(args.profile).name,
-        **{k: getattr(args, k) for k in ('pulley_radius', 'kt', 'efficiency',
-                                         'stall_current', 'no_load_speed', 'max_current')})
+def gripper_plant(world):
+    """Return the gripper plant of a :class:`SimRobot` (None when it has none)."""
+    cal = world.calibration.by_name().get('gripper')
+    if cal is None:
+        return None
+    plant = world.plants[cal.motor]
+    return plant if hasattr(plant, 'place') else None
+
+
+def _place(gripper, what):
+    gripper.place(None if what == 'nothing' else what)
+
+
+def command(world, board, gripper, line):
+    """
+    Answer one stdin command line (module docstring); return the reply ('' for none).
+
+    ``stats``, ``pose``, ``nodes`` (``NODES`` and the 4N node positions, m), ``tensions``
+    (``TENSIONS name=N ...`` of every cable tendon), ``object ball|toy|nothing``, else the
+    mock board's fault commands.
+    """
+    words = line.split()
+    if not words:
+        return ''
+    word = words[0].lower()
+    if word == 'stats':
+        return (f'STATS sim_time={world.sim_time:.3f} ticks={world.ticks} '
+                f'rtf={world.real_time_factor():.3f} dropped={board.clock.dropped:.3f}')
+    snap = world.latest()
+    if word == 'pose':
+        return 'POSE ' + ' '.join(
+            f'{v:.6f}' for v in list(snap['ee_position']) + list(snap['ee_orientation_xyzw']))
+    if word == 'nodes':
+        return 'NODES ' + ' '.join(f'{v:.6f}' for v in snap['nodes'].reshape(-1))
+    if word == 'tensions':
+        return 'TENSIONS ' + ' '.join(f'{k}={v:.3f}' for k, v in snap['tensions'].items())
+    if word == 'object':
+        if gripper is None:
+            return 'ERR object: no gripper motor in the calibration'
+        what = words[1] if len(words) > 1 else 'nothing'
+        try:
+            _place(gripper, what)
+        except ValueError as exc:
+            return f'ERR object: {exc}'
+        return f'OK object {what}'
+    return apply_command(board, line)
+
+
+def _build_world(args):
+    """Return the :class:`SimRobot` of the command line (and write its calibration)."""
+    drive = drive_parameters(RobotModel.from_profile(args.profile).name,
+                             **{k: getattr(args, k) for k in DRIVE_KEYS})
     calibration = load_calibration(args.calibration) if args.calibration else None
-    world = SimRobot(args.profile, calibration, drive)
+    world = SimRobot(args.profile, calibration, drive, gripper=args.gripper or None)
+    if args.gripper and gripper_plant(world) is None:
+        raise SystemExit('hedra-sim-board: --gripper: the calibration names no gripper '
+                         'actuator, or hedra_gripper is not installed')
     if args.write_calibration:
         doc = world.calibration_doc
         if doc is None:
@@ -370,35 +438,37 @@ def main(argv=None):
         with open(tmp, 'w', encoding='utf-8') as stream:
             yaml.safe_dump(doc, stream, sort_keys=False)
         os.replace(tmp, args.write_calibration)
+    return world
+
+
+def main(argv=None):
+    """Run the simulated board until stdin closes, SIGTERM or the parent dies."""
+    args = build_parser().parse_args(argv)
+    out_lock = threading.Lock()
+    world = _build_world(args)
+    gripper = gripper_plant(world)
+    if args.object != 'nothing':
+        if gripper is None:
+            raise SystemExit('hedra-sim-board: --object: no gripper motor (see --gripper)')
+        _place(gripper, args.object)
     board = make_board(world, baud=args.baud, link=args.link, loop_hz=args.loop_hz,
                        max_lag=args.max_lag, on_pty=lambda path: _say(out_lock, f'PTY {path}'))
-    clock = board.clock
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     ros = None
     if args.ros:
         from hedra_sim.sim_ros import SimPublisher
-        ros = SimPublisher(world, rate=args.ros_rate)
+        ros = SimPublisher(world, rate=args.ros_rate, marker_rate=args.marker_rate)
         ros.start()
     board.start()
     parent = os.getppid()
 
     def read_stdin():
         for line in sys.stdin:
-            cmd = line.strip().lower()
-            if cmd == 'stats':
-                _say(out_lock, f'STATS sim_time={world.sim_time:.3f} '
-                     f'ticks={world.ticks} rtf={world.real_time_factor():.3f} '
-                     f'dropped={clock.dropped:.3f}')
-            elif cmd == 'pose':
-                snap = world.latest()
-                _say(out_lock, 'POSE ' + ' '.join(
-                    f'{v:.6f}' for v in snap['ee_position'] + snap['ee_orientation_xyzw']))
-            else:
-                answer = apply_command(board, line)
-                if answer:
-                    _say(out_lock, answer)
+            answer = command(world, board, gripper, line)
+            if answer:
+                _say(out_lock, answer)
         stop.set()
 
     if not args.no_stdin:

@@ -181,7 +181,7 @@ def test_executable_serves_the_protocol_on_a_pty():
     env['PYTHONPATH'] = os.pathsep.join(
         [os.path.join(os.path.dirname(__file__), '..')] + sys.path)
     proc = subprocess.Popen([sys.executable, '-m', 'hedra_sim.sim_board', '--profile',
-                             'prototype', '--baud', '1000000'],
+                             'prototype', '--baud', '1000000', '--object', 'ball'],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
     try:
         first = _read_line(proc, 60.0)
@@ -206,6 +206,9 @@ def test_executable_serves_the_protocol_on_a_pty():
         proc.stdin.flush()
         line = _read_line(proc, 10.0)
         assert line.startswith('STATS ') and 'rtf=' in line
+        proc.stdin.write(b'object toy\n')
+        proc.stdin.flush()
+        assert _read_line(proc, 10.0).strip() == 'OK object toy'
         port.close()
     finally:
         proc.stdin.close()
@@ -237,3 +240,29 @@ def test_lagging_clock_gives_up_time_instead_of_running_ahead(monkeypatch):
     Logic.time = readings[-1]  # the loop caught up: time follows the wall clock again
     wall[0] += 0.01
     assert clock() == pytest.approx(readings[-1] + 0.01)
+
+
+def test_gripper_and_object_commands():
+    """The gripper (a generated prototype calibration has one) and the stdin commands."""
+    from hedra_sim import sim_board
+    args = sim_board.build_parser().parse_args(['--profile', 'prototype', '--gripper'])
+    world = sim_board._build_world(args)
+    gripper = sim_board.gripper_plant(world)
+    assert gripper is not None and gripper.obj is None
+    assert world.calibration.by_name()['gripper'].motor == len(world.robot.actuator_names)
+    board = sim_board.make_board(world)
+    try:
+        assert sim_board.command(world, board, gripper, 'object ball') == 'OK object ball'
+        assert gripper.obj.name == 'ball'
+        assert sim_board.command(world, board, gripper, 'object cube').startswith('ERR ')
+        assert sim_board.command(world, board, gripper, 'object nothing') == 'OK object nothing'
+        assert gripper.obj is None
+        assert sim_board.command(world, board, None, 'object ball').startswith('ERR ')
+        nodes = sim_board.command(world, board, gripper, 'nodes').split()
+        assert nodes[0] == 'NODES' and len(nodes) == 1 + 3 * 4 * world.robot.n_bodies
+        tensions = sim_board.command(world, board, gripper, 'tensions').split()
+        assert tensions[0] == 'TENSIONS' and all('=' in t for t in tensions[1:])
+        assert len(sim_board.command(world, board, gripper, 'pose').split()) == 8
+        assert sim_board.command(world, board, gripper, '   ') == ''
+    finally:
+        board.stop()
