@@ -67,6 +67,8 @@ def exp_so3(w):
     """Return the rotation matrices of rotation vectors ``w`` (..., 3) (Rodrigues)."""
     w = np.asarray(w, dtype=float)
     flat = w.reshape(-1, 3)
+    if len(flat) <= 16:  # one body per free body: plain floats beat numpy's call overhead
+        return _exp_so3_few(flat).reshape(w.shape[:-1] + (3, 3))
     t2 = np.einsum('ij,ij->i', flat, flat)
     theta = np.sqrt(t2)
     small = theta < 1e-6
@@ -78,6 +80,25 @@ def exp_so3(w):
     out[:, _SKEW_AT] += (a[:, None] * flat)[:, _SKEW_COMP] * _SKEW_SIGN
     out[:, _DIAG_AT] += (1.0 - b * t2)[:, None]
     return out.reshape(w.shape[:-1] + (3, 3))
+
+
+def _exp_so3_few(flat):
+    out = np.empty((len(flat), 3, 3))
+    for i, (x, y, z) in enumerate(flat.tolist()):
+        t2 = x * x + y * y + z * z
+        if t2 < 1e-12:
+            a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+        else:
+            t = math.sqrt(t2)
+            a = math.sin(t) / t
+            half = math.sin(0.5 * t) / t
+            b = 2.0 * half * half  # (1 - cos t) / t^2 without cancellation
+        c = 1.0 - b * t2
+        bx, by, bz = b * x, b * y, b * z
+        out[i] = ((c + bx * x, bx * y - a * z, bx * z + a * y),
+                  (bx * y + a * z, c + by * y, by * z - a * x),
+                  (bx * z - a * y, by * z + a * x, c + bz * z))
+    return out
 
 
 def log_so3(rot):
