@@ -26,6 +26,7 @@ import proxsuite
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
+from hedra_ik import dual_newton
 from hedra_ik.model import BAR_PAIRS
 
 _OUT = proxsuite.proxqp.QPSolverOutput
@@ -36,29 +37,40 @@ class QPProblem:
     """
     The inverse-statics QP of one configuration.
 
-    ``a_eq`` is the dense equality matrix (equilibrium rows, then equal-tension rows); large
-    models also carry it as ``a_sparse`` (CSC) and build the dense one only on demand.
+    The equality matrix is kept as its column blocks per cable (``va``: on the rows of the
+    cable's lower body, ``vb``: on those of its upper body); ``a_eq`` (dense: equilibrium
+    rows, then equal-tension rows) and ``a_sparse`` (CSC, large models only, else None) are
+    built from them on first use.
     """
 
-    def __init__(self, h_diag, a_eq, b_eq, lower, upper, lengths, nodes, n_equilibrium,
-                 a_sparse=None):
-        """Store the problem data (``a_eq`` may be None when ``a_sparse`` is given)."""
+    def __init__(self, h_diag, b_eq, lower, upper, lengths, nodes, n_equilibrium, va, vb,
+                 builder, sparse_model=False):
+        """Store the problem data; ``builder(prob, sparse)`` assembles the matrices."""
         self.h_diag = h_diag  # diag of the Hessian, l^2 / K
-        self._a_eq = a_eq
-        self.a_sparse = a_sparse
         self.b_eq = b_eq
         self.lower = lower  # box bounds on q
         self.upper = upper
         self.lengths = lengths  # cable lengths, m
         self.nodes = nodes  # world node positions (4N, 3)
         self.n_equilibrium = n_equilibrium  # number of equilibrium rows
+        self.va, self.vb = va, vb  # (m, 6) column blocks of every cable
+        self._builder = builder
+        self._a_eq = None
+        self._a_sparse = False if sparse_model else None  # False: not built yet
 
     @property
     def a_eq(self):
         """Return the dense equality matrix."""
         if self._a_eq is None:
-            self._a_eq = self.a_sparse.toarray()
+            self._a_eq = self._builder(self, False)
         return self._a_eq
+
+    @property
+    def a_sparse(self):
+        """Return the sparse (CSC) equality matrix of a large model, else None."""
+        if self._a_sparse is False:
+            self._a_sparse = self._builder(self, True)
+        return self._a_sparse
 
 
 @dataclass
@@ -80,12 +92,6 @@ class StaticsResult:
     extra: dict = field(default_factory=dict)
 
 
-def _cross(a, b):
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
-
-
 def _csc_columns(mat):
     """Return the column index of every stored entry of a CSC matrix."""
     return np.repeat(np.arange(mat.shape[1]), np.diff(mat.indptr))
@@ -94,7 +100,8 @@ def _csc_columns(mat):
 class StaticsSolver:
     """Inverse statics of one model, with a persistent warm-started proxsuite QP."""
 
-    def __init__(self, model, eps_abs=1e-9, max_iter=300, polish=True, reuse_active_set=True):
+    def __init__(self, model, eps_abs=1e-9, max_iter=300, polish=True, reuse_active_set=True,
+                 dual=True):
         """
         Prepare the index tables of ``model`` (a :class:`hedra_ik.model.RobotModel`).
 
@@ -102,10 +109,16 @@ class StaticsSolver:
         :param max_iter: proxsuite iteration limit
         :param polish: re-solve proxsuite's active set exactly
         :param reuse_active_set: try the previous goal's active set first (KKT-certified)
+        :param dual: solve by semismooth Newton on the dual first
+            (:mod:`hedra_ik.dual_newton`, warm-started from the previous multipliers)
         """
         self.model = model
         self.reuse_active_set = reuse_active_set
+        self.dual = dual
+        self._lam = None  # multipliers and active bounds of the last dual solution
+        self._piece = None
         self._active = None
+        self._last = None
         self._stale = False
         self.warm_max_iter = 60
         self._qp_max_iter = max_iter
@@ -155,6 +168,14 @@ class StaticsSolver:
                                    self._idx_pairs1])
         self._coo = (flat_all // self.m, flat_all % self.m)
         self.sparse = self.n_eq > 96  # large models: sparse equality matrix and LU
+        # dual Newton's linear algebra: dense when small, banded along the body chain
+        # when there are no clustered routes (their rows couple non-adjacent bodies)
+        if not self.sparse:
+            self.backend = 'dense'
+        elif len(self.pairs) == 0:
+            self.backend = 'banded'
+        else:
+            self.backend = 'sparse'
         loads = model.node_loads.reshape(n, 4, 3)[1:]
         g = model.gravity
         gg = float(g @ g)
@@ -163,6 +184,12 @@ class StaticsSolver:
         self._b_const = np.zeros(self.n_eq)
         self._b_const[:self.n_eq_bodies].reshape(n - 1, 6)[:, :3] = loads.sum(axis=1)
         self._b_moment_rows = (6 * np.arange(n - 1)[:, None] + 3 + np.arange(3)).ravel()
+        self._mass_local = self._node_mass @ model.nodes_local  # (N-1, 3)
+        gx, gy, gz = model.gravity * self.moment_scale
+        self._gravity_cross = np.array([[0.0, -gz, gy], [gz, 0.0, -gx], [-gy, gx, 0.0]])
+        self._iab = np.concatenate((self.ia, self.ib))
+        self._c1, self._c2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+        self._upper_const = model.stiffness.copy() if model.l0_min <= 0 else None
         self._lower = np.full(self.m, model.q_min)
         self._qp = None
         self._warm = False
@@ -172,42 +199,56 @@ class StaticsSolver:
         """Return the :class:`QPProblem` of a configuration (body poses)."""
         model = self.model
         m = self.m
-        nodes = model.node_positions(config.rotations, config.positions)
-        xa = nodes[self.ia]
-        xb = nodes[self.ib]
-        d = xa - xb
+        rot = config.rotations
+        # node offsets from their body's origin, then world positions
+        offs = np.einsum('kij,nj->kni', rot, model.nodes_local)
+        nodes = (offs + config.positions[:, None, :]).reshape(-1, 3)
+        offs = offs.reshape(-1, 3)
+        d = nodes[self.ia] - nodes[self.ib]
         lengths = np.sqrt(np.einsum('ij,ij->i', d, d))
-        origins = config.positions
-        rel = np.concatenate((xa - origins[self.ka], xb - origins[self.kb]))
-        mom = _cross(rel, np.concatenate((d, d))) * self.moment_scale
-        values_a = np.concatenate((d, mom[:m]), axis=1)[self._sel].ravel()
-        values_b = -np.concatenate((d, mom[m:]), axis=1).ravel()
-        a_eq = a_sparse = None
-        if self.sparse:
+        # moments (scaled by 1/h) of the unit force densities about the body origins
+        r = offs[self._iab]
+        dd = np.concatenate((d, d))
+        mom = r[:, self._c1] * dd[:, self._c2]
+        mom -= r[:, self._c2] * dd[:, self._c1]
+        mom *= self.moment_scale
+        va = np.empty((m, 6))
+        va[:, :3] = d
+        va[:, 3:] = mom[:m]
+        vb = np.empty((m, 6))
+        np.negative(d, out=vb[:, :3])
+        np.negative(mom[m:], out=vb[:, 3:])
+        # load moments: sum_n m_n (x_n - o) x g = (R c) x g with c the body's local
+        # mass-weighted node sum, and a x g = a . [g]x (row form)
+        b_eq = self._b_const.copy()
+        b_eq[self._b_moment_rows] = (np.einsum('kij,kj->ki', rot[1:], self._mass_local)
+                                     @ self._gravity_cross).ravel()
+        k = model.stiffness
+        upper = self._upper_const if self._upper_const is not None \
+            else k * (1.0 - model.l0_min / lengths)
+        if model.max_tension > 0:
+            upper = np.minimum(upper, model.max_tension / lengths)
+        return QPProblem(lengths * lengths / k, b_eq, self._lower, upper, lengths, nodes,
+                         self.n_eq_bodies, va, vb, self._assemble, self.sparse)
+
+    def _assemble(self, prob, sparse_form):
+        """Return the dense equality matrix, or the CSC one (None for a dense model)."""
+        m = self.m
+        values_a = prob.va[self._sel].ravel()
+        values_b = prob.vb.ravel()
+        lengths = prob.lengths
+        if sparse_form:
             parts = [values_a, values_b]
             if len(self.pairs):
                 parts += [lengths[self.pairs[:, 0]], -lengths[self.pairs[:, 1]]]
-            a_sparse = sparse.csc_matrix((np.concatenate(parts), self._coo),
-                                         shape=(self.n_eq, m))
-        else:
-            flat = np.zeros(self.n_eq * m)
-            flat[self._idx_a] = values_a
-            flat[self._idx_b] = values_b
-            if len(self.pairs):
-                flat[self._idx_pairs0] = lengths[self.pairs[:, 0]]
-                flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
-            a_eq = flat.reshape(self.n_eq, m)
-        b_eq = self._b_const.copy()
-        body_nodes = nodes.reshape(model.n_bodies, 4, 3)[1:] - origins[1:, None, :]
-        first_moment = np.einsum('kn,kni->ki', self._node_mass, body_nodes)
-        b_eq[self._b_moment_rows] = (_cross(first_moment, model.gravity[None, :])
-                                     * self.moment_scale).ravel()
-        k = model.stiffness
-        upper = k * (1.0 - max(model.l0_min, 0.0) / lengths)
-        if model.max_tension > 0:
-            upper = np.minimum(upper, model.max_tension / lengths)
-        return QPProblem(lengths ** 2 / k, a_eq, b_eq, self._lower, upper, lengths, nodes,
-                         self.n_eq_bodies, a_sparse)
+            return sparse.csc_matrix((np.concatenate(parts), self._coo), shape=(self.n_eq, m))
+        flat = np.zeros(self.n_eq * m)
+        flat[self._idx_a] = values_a
+        flat[self._idx_b] = values_b
+        if len(self.pairs):
+            flat[self._idx_pairs0] = lengths[self.pairs[:, 0]]
+            flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
+        return flat.reshape(self.n_eq, m)
 
     def node_residual(self, config, q, nodes=None):
         """
@@ -408,6 +449,35 @@ class StaticsSolver:
             return result
         return None
 
+    def _dual_ops(self, prob):
+        if self.backend == 'dense':
+            return dual_newton.DenseOps(prob.a_eq)
+        if self.backend == 'banded':
+            nj = self.model.n_bodies - 1
+            return dual_newton.BandedOps(prob.va.reshape(nj, -1, 6), prob.vb.reshape(nj, -1, 6))
+        return dual_newton.SparseOps(prob.a_sparse)
+
+    def _solve_dual(self, config, prob):
+        """Semismooth Newton on the dual, warm, then cold; return a result or None."""
+        ops = self._dual_ops(prob)
+        tol = 0.01 * self.model.tolerances['residual']
+        lam, piece = self._lam, self._piece
+        self._lam = self._piece = None
+        if lam is None and piece is None:
+            return None
+        out = dual_newton.solve_dual(ops, prob.h_diag, prob.b_eq, prob.lower, prob.upper,
+                                     lam, tol, piece=piece)
+        if out is None:
+            return None
+        result = self._finish(config, prob, out.q, out.iterations)
+        if not result.ok:
+            return None
+        result.extra['method'] = 'dual-newton'
+        self._lam, self._piece = out.lam, (out.low, out.up)
+        self._active = None
+        self._last = (prob, out.q)
+        return result
+
     def solve(self, config):
         """
         Solve the inverse statics of a configuration.
@@ -429,10 +499,19 @@ class StaticsSolver:
                                  f'cable {name}: q_min {prob.lower[bad[0]]:g} N/m is above its '
                                  f'upper bound {prob.upper[bad[0]]:g} N/m (max tension or '
                                  'minimum rest length)')
+        if self.dual:
+            result = self._solve_dual(config, prob)
+            if result is not None:
+                return result
+        if self._active is None and self._last is not None:
+            self._active = self._active_masks(*self._last)  # after dual Newton's solutions
+        self._last = None
         if self.reuse_active_set and self._active is not None:
             result = self._solve_active_set(config, prob)
             if result is not None:
                 self._stale = True
+                if self.dual:
+                    self._piece = self._active
                 return result
         # A warm start from a stale result (goals old) can stall: give it few iterations;
         # if it does not converge, the cold retry below starts afresh.
@@ -460,6 +539,8 @@ class StaticsSolver:
             result.extra['cold_retry'] = True
         if result.ok:
             self._active = self._active_masks(prob, result.q)
+            if self.dual:  # multipliers for the next goal's warm start
+                self._piece = self._active
         return result
 
     def _solve_tight(self, config, prob, tight=True):

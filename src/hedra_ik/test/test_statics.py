@@ -126,22 +126,25 @@ def test_infeasible_has_reason():
     assert_solution_ok(solver.solve_shape(math.radians(5), 0.0))
 
 
-def test_active_set_reuse_matches_proxsuite_every_goal():
-    """The KKT-certified active-set path and proxsuite agree on a stream of goals."""
-    fast = IKSolver('prototype')
-    plain = IKSolver('prototype', reuse_active_set=False)
-    methods = set()
+def test_dual_newton_and_active_set_match_proxsuite_every_goal():
+    """Dual Newton, the KKT-certified active-set path and proxsuite agree on a stream."""
+    dual = IKSolver('prototype')
+    active = IKSolver('prototype', dual=False)
+    plain = IKSolver('prototype', dual=False, reuse_active_set=False)
+    methods = {'dual': set(), 'active': set()}
     for i in range(40):
         t = 2 * math.pi * i / 40
         shape = (math.radians(35 + 25 * math.sin(3 * t)), 2 * t,
                  math.radians(15) * math.cos(5 * t), 0.1 + 0.1 * math.sin(t))
-        a, b = fast.solve_shape(*shape), plain.solve_shape(*shape)
-        assert_solution_ok(a)
-        assert_solution_ok(b)
-        methods.add(a.statics.extra['method'])
-        assert b.statics.extra['method'].startswith('proxsuite')
-        assert np.allclose(a.statics.tensions, b.statics.tensions, rtol=1e-6, atol=1e-6)
-    assert 'active-set' in methods
+        a, b, c = (s.solve_shape(*shape) for s in (dual, active, plain))
+        for res in (a, b, c):
+            assert_solution_ok(res)
+        methods['dual'].add(a.statics.extra['method'])
+        methods['active'].add(b.statics.extra['method'])
+        assert c.statics.extra['method'].startswith('proxsuite')
+        assert np.allclose(a.statics.tensions, c.statics.tensions, rtol=1e-6, atol=1e-6)
+        assert np.allclose(b.statics.tensions, c.statics.tensions, rtol=1e-6, atol=1e-6)
+    assert 'dual-newton' in methods['dual'] and 'active-set' in methods['active']
 
 
 def test_sparse_path_matches_dense_for_large_models():

@@ -1,0 +1,329 @@
+"""
+Semismooth Newton on the dual of the inverse-statics QP (box bounds, diagonal Hessian).
+
+QP: minimise ``1/2 q^T H q`` subject to ``A q = b`` and ``lo <= q <= up`` with ``H``
+diagonal and positive. For multipliers ``lam`` of the equalities, the box-constrained
+minimiser of the Lagrangian is explicit, ``q(lam) = clip(H^-1 A^T lam, lo, up)``, so the
+stationarity and complementarity conditions hold by construction and only ``A q = b`` is
+left: the dual function ``theta(lam)`` is concave and piecewise quadratic with gradient
+``b - A q(lam)``. Newton steps use its generalised Hessian ``A_F H_F^-1 A_F^T`` (F: cables
+strictly inside their bounds); once F is right a full step is exact, so a warm start from
+the previous goal's multipliers typically needs one or two factorisations. An Armijo line
+search on ``theta`` keeps it globally convergent. No convergence (e.g. no taut equilibrium:
+the dual is then unbounded) returns None and the caller falls back to proxsuite.
+
+Three interchangeable linear-algebra backends share one interface (``matvec``, ``rmatvec``,
+``factor(weights, reg)`` returning a solve function that raises on a singular matrix):
+
+- :class:`DenseOps` for small models,
+- :class:`BandedOps` for the body-chain structure without clustered routes: the normal
+  matrix is block tridiagonal (6x6 blocks per free body), solved as a band of half-width 11
+  with LAPACK's banded Cholesky, so a Newton step costs O(N),
+- :class:`SparseOps` (sparse LU) for large models with clustered routes.
+"""
+
+from functools import partial
+
+import numpy as np
+from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
+from scipy.sparse import identity
+from scipy.sparse.linalg import splu
+
+
+class DenseOps:
+    """Dense ``A`` (n_eq x m)."""
+
+    def __init__(self, amat):
+        """Keep the matrix."""
+        self.amat = amat
+        self.n = amat.shape[0]
+
+    def matvec(self, q):
+        """Return ``A q``."""
+        return self.amat @ q
+
+    def rmatvec(self, lam):
+        """Return ``A^T lam``."""
+        return lam @ self.amat
+
+    def factor(self, weights, reg):
+        """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
+        mmat = (self.amat * weights) @ self.amat.T
+        mmat.flat[::self.n + 1] += reg * np.trace(mmat) / self.n
+        # LAPACK directly: numpy.linalg.solve costs several times more at this size
+        chol, info = dpotrf(mmat, lower=0, clean=0, overwrite_a=1)
+        if info != 0:
+            raise np.linalg.LinAlgError('normal matrix not positive definite')
+        return partial(_cholesky_solve, chol)
+
+
+def _cholesky_solve(chol, vec):
+    out, info = dpotrs(chol, vec, lower=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'dpotrs failed ({info})')
+    return out
+
+
+class SparseOps:
+    """Sparse (CSC) ``A``, sparse LU of the normal matrix."""
+
+    def __init__(self, amat):
+        """Keep the matrix and its transpose."""
+        self.amat = amat.tocsr()
+        self.amat_t = amat.T.tocsr()
+        self.n = amat.shape[0]
+
+    def matvec(self, q):
+        """Return ``A q``."""
+        return self.amat @ q
+
+    def rmatvec(self, lam):
+        """Return ``A^T lam``."""
+        return self.amat_t @ lam
+
+    def factor(self, weights, reg):
+        """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
+        scaled = self.amat.multiply(weights[None, :]).tocsr()
+        mmat = scaled @ self.amat_t
+        shift = reg * mmat.diagonal().mean()
+        mmat = (mmat + shift * identity(self.n, format='csr')).tocsc()
+        return splu(mmat).solve
+
+
+class BandedOps:
+    """
+    ``A`` of a body chain given per joint: cable columns touch two consecutive bodies.
+
+    ``va[j, c]`` (6,) is cable c of joint j's column on the rows of body j (lower body;
+    ignored for joint 0, whose lower body is the fixed base), ``vb[j, c]`` on the rows of
+    body j + 1. Row block k - 1 belongs to free body k.
+    """
+
+    HALF = 11  # band half-width: two 6x6 blocks
+
+    def __init__(self, va, vb):
+        """Keep the per-joint column blocks (n_joints, cables per joint, 6)."""
+        self.va, self.vb = va, vb
+        nj, nc, _ = va.shape
+        self.nj, self.nc = nj, nc
+        self.n = 6 * nj
+        self._index = _band_index(nj)
+
+    def matvec(self, q):
+        """Return ``A q``."""
+        qj = q.reshape(self.nj, 1, self.nc)
+        out = np.matmul(qj, self.vb)[:, 0, :]
+        out[:-1] += np.matmul(qj[1:], self.va[1:])[:, 0, :]
+        return out.reshape(-1)
+
+    def rmatvec(self, lam):
+        """Return ``A^T lam``."""
+        lj = lam.reshape(self.nj, 6, 1)
+        out = np.matmul(self.vb, lj)[:, :, 0]
+        out[1:] += np.matmul(self.va[1:], lj[:-1])[:, :, 0]
+        return out.reshape(-1)
+
+    def factor(self, weights, reg):
+        """Return a solve function of ``M + reg mean(diag M) I`` (banded Cholesky)."""
+        wj = weights.reshape(self.nj, self.nc, 1)
+        wb_t = (self.vb * wj).transpose(0, 2, 1)
+        diag = np.matmul(wb_t, self.vb)
+        wa_t = (self.va[1:] * wj[1:]).transpose(0, 2, 1)
+        diag[:-1] += np.matmul(wa_t, self.va[1:])
+        off = np.matmul(wa_t, self.vb[1:])
+        idx_d, sel_d, idx_o = self._index
+        band = np.zeros((self.HALF + 1, self.n))
+        flat = band.reshape(-1)  # a view (ndarray.flat assignment is far slower)
+        flat[idx_d] = diag.reshape(-1)[sel_d]
+        flat[idx_o] = off.reshape(-1)
+        band[self.HALF] += reg * band[self.HALF].mean()
+        chol, info = dpbtrf(band, lower=0, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError('normal matrix not positive definite')
+        return partial(_banded_solve, chol)
+
+
+def _banded_solve(chol, vec):
+    out, info = dpbtrs(chol, vec, lower=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'dpbtrs failed ({info})')
+    return out
+
+
+_BAND_CACHE = {}
+
+
+def _band_index(nj):
+    """Flat indices into upper band storage of the diagonal and off-diagonal blocks."""
+    if nj in _BAND_CACHE:
+        return _BAND_CACHE[nj]
+    half, n = BandedOps.HALF, 6 * nj
+    b, r, s = np.meshgrid(np.arange(nj), np.arange(6), np.arange(6), indexing='ij')
+    rows, cols = 6 * b + r, 6 * b + s
+    sel_d = (r <= s).reshape(-1)
+    idx_d = ((half + rows - cols) * n + cols).reshape(-1)[sel_d]
+    rows, cols = 6 * b[:-1] + r[:-1], 6 * (b[:-1] + 1) + s[:-1]
+    idx_o = ((half + rows - cols) * n + cols).reshape(-1)
+    _BAND_CACHE[nj] = (idx_d, sel_d, idx_o)
+    return _BAND_CACHE[nj]
+
+
+class DualResult:
+    """Outcome of :func:`solve_dual`."""
+
+    __slots__ = ('q', 'lam', 'iterations', 'error', 'low', 'up')
+
+    def __init__(self, q, lam, iterations, error, low, up):
+        """Store the solution, multipliers, factorisations, ``max |A q - b|``, bounds."""
+        self.q, self.lam, self.iterations, self.error = q, lam, iterations, error
+        self.low, self.up = low, up  # cables at their lower / upper bound
+
+
+def _line_maximum(a, c, s, lower, upper, slope0):
+    """
+    Return the exact maximiser ``t >= 0`` of the dual along a direction, or None (unbounded).
+
+    Along ``lam + t d`` the cables' unclipped force densities are ``a + t c`` and the
+    directional derivative is ``phi'(t) = d^T b - s^T clip(a + t c, lower, upper)`` with
+    ``s = A^T d``: piecewise linear and non-increasing. Its slope changes where a cable
+    enters or leaves its bounds; walk the sorted events to its root.
+    """
+    moving = c != 0.0
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t_lo = np.where(moving, (lower - a) / c, np.inf)
+        t_up = np.where(moving, (upper - a) / c, np.inf)
+    t_in = np.maximum(np.minimum(t_lo, t_up), 0.0)
+    t_out = np.maximum(t_lo, t_up)
+    sc = s * c
+    inside = moving & (t_out > t_in)
+    t_in, t_out, sc = t_in[inside], t_out[inside], sc[inside]
+    times = np.concatenate((t_in, t_out))
+    delta = np.concatenate((-sc, sc))  # slope change of phi' at each event
+    order = np.argsort(times, kind='stable')
+    times, delta = times[order], delta[order]
+    keep = times < np.inf
+    times, delta = times[keep], delta[keep]
+    if not len(times):
+        return None
+    # No cable is free before the first event (those free at t = 0 have their event at 0),
+    # so phi' = slope0 > 0 there; values[k] = phi'(times[k]).
+    slopes = np.cumsum(delta)  # slope of phi' after each event
+    widths = np.diff(times)
+    values = slope0 + np.concatenate(([0.0], np.cumsum(slopes[:-1] * widths)))
+    below = np.flatnonzero(values <= 0.0)
+    if len(below):
+        k = below[0]
+        return _root(times[k - 1], values[k - 1], times[k], values[k])
+    # After the last event every moving cable is clamped again (both bounds are finite),
+    # so phi' stays at values[-1] > 0: the dual grows without bound along the line.
+    return None
+
+
+def _root(t0, v0, t1, v1):
+    """Return the root of the line through (t0, v0), (t1, v1) with v0 > 0 >= v1."""
+    return t0 + (t1 - t0) * v0 / (v0 - v1) if v0 != v1 else t0
+
+
+def _state(q_free, lower, upper):
+    """Return each cable's piece: 0 strictly inside its bounds, 1 at lower, 2 at upper."""
+    state = (q_free <= lower).view(np.int8)
+    return state + 2 * (q_free >= upper).view(np.int8)
+
+
+def _dual_value(lam, b_eq, h_diag, q, g):
+    """Return the dual function at ``lam`` (``q = q(lam)``, ``g = A^T lam``)."""
+    return float(lam @ b_eq + q @ (0.5 * h_diag * q - g))
+
+
+def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-14,
+               piece=None):
+    """
+    Solve the box-bounded QP from multipliers ``lam``; return a :class:`DualResult` or None.
+
+    With ``piece = (low, up)`` (the previous goal's active bounds), ``lam`` is ignored and
+    the start is the solution of the equations with those bounds active,
+    ``(A_F H_F^-1 A_F^T) lam = b - A q_fixed``: one Newton step from that piece would land
+    there. A warm start from the previous multipliers alone puts every cable that was close
+    to a bound on the wrong side of it as soon as the geometry moves.
+
+    Each step goes along the Newton direction of the current piece, shifted by ``reg``
+    times its mean diagonal, to the exact maximum of the dual on that line. With more
+    active bounds than the equations have rows (common here: many cables at ``q_min``) the
+    Newton matrix is singular; the shifted direction then mostly frees the next cable, as
+    an active-set step would, and once the active set is right the full step is exact.
+
+    :param tol: accept when ``max |A q - b| <= tol`` (N)
+    """
+    hinv = 1.0 / h_diag
+    solve, solve_free = None, None
+    if piece is not None:
+        low, up = piece
+        solve_free = ~(low | up)
+        q_fixed = np.where(low, lower, np.where(up, upper, 0.0))
+        rhs = b_eq - ops.matvec(q_fixed)
+        lam = None
+        for shift in (reg, 1e4 * reg):
+            try:
+                solve = ops.factor(solve_free * hinv, shift)
+                lam = solve(rhs)
+                break
+            except (np.linalg.LinAlgError, RuntimeError, ValueError):
+                solve = None
+        if lam is None or not np.all(np.isfinite(lam)):
+            return None
+    g = ops.rmatvec(lam)
+    q_free = g * hinv
+    state = _state(q_free, lower, upper)
+    q = np.minimum(np.maximum(q_free, lower), upper)
+    res = b_eq - ops.matvec(q)
+    err = float(np.abs(res).max())
+    for it in range(max_iter):
+        if err <= tol:
+            return DualResult(q, lam, it, err, state == 1, state == 2)
+        free = state == 0
+        if not free.any():
+            return None
+        step = None
+        for shift in (reg, 1e4 * reg):  # rounding can defeat the tiny shift: retry larger
+            try:
+                if solve is None or not np.array_equal(free, solve_free):
+                    solve, solve_free = ops.factor(free * hinv, shift), free
+                step = solve(res)
+                break
+            except (np.linalg.LinAlgError, RuntimeError, ValueError):
+                solve = None
+        if step is None:
+            return None
+        s_dir = ops.rmatvec(step)
+        g_new = g + s_dir
+        q_new = g_new * hinv
+        state_new = _state(q_new, lower, upper)
+        # Same piece at t = 1 as at t = 0 (each cable's state unchanged; along a line a
+        # cable cannot leave a state and come back): the dual is quadratic there and the
+        # full Newton step is its maximum. A full step onto another piece is taken when it
+        # raises the dual enough (Armijo): several bounds may change at once. Otherwise go
+        # to the exact maximum on the line.
+        q_t = None
+        if not np.array_equal(state_new, state):
+            slope = float(res @ step)
+            if not np.isfinite(slope) or slope <= 0.0:
+                return None
+            q_t = np.minimum(np.maximum(q_new, lower), upper)
+            theta = _dual_value(lam, b_eq, h_diag, q, g)
+            theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
+            if not theta_t >= theta + 1e-4 * slope:
+                t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope)
+                if t is None or t <= 0.0:
+                    return None  # unbounded dual: no taut equilibrium (proxsuite says why)
+                step = t * step
+                g_new = g + t * s_dir
+                q_new = g_new * hinv
+                state_new = _state(q_new, lower, upper)
+                q_t = None
+        lam, g, q_free, state = lam + step, g_new, q_new, state_new
+        q = np.minimum(np.maximum(q_free, lower), upper) if q_t is None else q_t
+        res = b_eq - ops.matvec(q)
+        err = float(np.abs(res).max())
+    if err <= tol:
+        return DualResult(q, lam, max_iter, err, state == 1, state == 2)
+    return None
