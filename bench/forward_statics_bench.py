@@ -102,16 +102,19 @@ def bench_forward(uik, lengths, rows):
     warm_t, cold_t, scipy_t, errors, scipy_res, scipy_err = [], [], [], [], [], []
     ref = uik.ik.reference.config
     last = ref
+    warm_cpu, cold_cpu = [], []
     for i, act in enumerate(lengths):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         eq = fs.solve_vectors(uik.passive_l0, act, last)
         warm_t.append(time.perf_counter() - t0)
+        warm_cpu.append(time.thread_time() - c0)
         last = eq
         if i % 10:
             continue
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         cold = fs.solve_vectors(uik.passive_l0, act, ref)
         cold_t.append(time.perf_counter() - t0)
+        cold_cpu.append(time.thread_time() - c0)
         errors.append(float(np.abs(cold.positions - eq.positions).max()))
         t0 = time.perf_counter()
         _, pos, res, _ = scipy_forward_statics(fs, uik.passive_l0, act, ref.rotations,
@@ -119,10 +122,13 @@ def bench_forward(uik, lengths, rows):
         scipy_t.append(time.perf_counter() - t0)
         scipy_res.append(res)
         scipy_err.append(float(np.abs(pos - eq.positions).max()))
+    cpu = '; CPU time of the thread p50 {:.3f} / p99 {:.3f} ms (the rest of the wall time ' \
+        'is waiting for a core)'
     rows.append(('forward statics, warm start (previous equilibrium)', len(warm_t),
-                 *stats(warm_t), ''))
+                 *stats(warm_t), cpu.format(*stats(warm_cpu)[:2]).lstrip('; ')))
     rows.append(('forward statics, cold start (reference pose)', len(cold_t),
-                 *stats(cold_t), f'same poses as warm within {max(errors):.1e} m'))
+                 *stats(cold_t), f'same poses as warm within {max(errors):.1e} m'
+                 + cpu.format(*stats(cold_cpu)[:2])))
     rows.append(('scipy BFGS, same energy+gradient, from reference', len(scipy_t),
                  *stats(scipy_t), f'residual <= {max(scipy_res):.1e} N, poses within '
                  f'{max(scipy_err):.1e} m of Newton'))
