@@ -7,7 +7,6 @@ silence exactly; ``test_with_driver.py`` runs the main cases against the real dr
 mock board over a pty.
 """
 
-import os
 import threading
 import time
 
@@ -23,9 +22,7 @@ from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
-
-TIMEOUT = 20.0  # s, generous: the CI machine is shared
-DOMAIN_ID = 50 + os.getpid() % 50  # private to this process: other suites run meanwhile
+from rig_support import closing_rigs, DOMAIN_ID, TIMEOUT, wait_for
 
 
 class Rig:
@@ -85,25 +82,10 @@ class Rig:
         self.thread.join(timeout=5.0)
 
 
-def wait_for(predicate, timeout=TIMEOUT):
-    """Poll predicate() until true or timeout; return its last value."""
-    deadline = time.monotonic() + timeout
-    while not predicate() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return predicate()
-
-
 @pytest.fixture
-def rig(request):
-    """Build a Rig from the test's ``rig_args`` marker-free parametrisation."""
-    rigs = []
-
-    def make(obj=None, **params):
-        rigs.append(Rig(obj, **params))
-        return rigs[-1]
-    yield make
-    for r in rigs:
-        r.close()
+def rig():
+    """Return ``make(obj=None, **params)`` building a :class:`Rig`; close them after."""
+    yield from closing_rigs(Rig)
 
 
 def test_close_on_nothing_reaches_the_goal(rig):

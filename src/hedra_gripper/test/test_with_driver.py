@@ -6,7 +6,6 @@ GripperPlant on motor 3 (``MockBoard(plants=[...])``).  Skipped when hedra_drive
 driver_node and mock_board) is not importable.
 """
 
-import os
 import threading
 import time
 
@@ -20,15 +19,13 @@ from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rig_support import closing_rigs, DOMAIN_ID, TIMEOUT, wait_for
 from std_srvs.srv import SetBool
 import yaml
 
 driver_node = pytest.importorskip('hedra_driver.driver_node')
 mock_board = pytest.importorskip('hedra_driver.mock_board')
 from hedra_driver.plant import DCMotorPlant  # noqa: E402, I100
-
-TIMEOUT = 20.0
-DOMAIN_ID = 50 + os.getpid() % 50  # private to this process: other suites run meanwhile
 
 # The gripper entry as in hedra_driver/config/calibration.yaml; arm actuators held still.
 CALIBRATION = {'schema': 'hedra.calibration/1', 'actuators': {
@@ -42,14 +39,6 @@ CALIBRATION['actuators']['gripper'] = {
     'rest_length_at_zero': 0.10, 'min_rest_length': 0.08, 'max_rest_length': 0.10,
     'max_cable_speed': 0.02, 'tension_per_amp': 35.0, 'free_current': 0.08,
     'max_current': 1.0}
-
-
-def wait_for(predicate, timeout=TIMEOUT):
-    """Poll predicate() until true or timeout; return its last value."""
-    deadline = time.monotonic() + timeout
-    while not predicate() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return predicate()
 
 
 class DriverRig:
@@ -129,15 +118,8 @@ class DriverRig:
 
 @pytest.fixture
 def rig(tmp_path):
-    """Build a DriverRig; close it after the test."""
-    rigs = []
-
-    def make(obj=None):
-        rigs.append(DriverRig(tmp_path, obj))
-        return rigs[-1]
-    yield make
-    for r in rigs:
-        r.close()
+    """Return ``make(obj=None)`` building a :class:`DriverRig`; close them after."""
+    yield from closing_rigs(lambda obj=None: DriverRig(tmp_path, obj))
 
 
 def test_close_on_nothing_then_open(rig):
