@@ -202,3 +202,18 @@ def test_hold_backs_off_above_max_effort_and_squeezes_again_below():
     fault = trace(b, 3.01, [0.030], [2.0], ok=False, reason='x')[0]
     assert math.isnan(fault.command)
     assert math.isnan(trace(b, 3.02, [0.030] * 5, [2.0] * 5)[-1].command)  # no re-squeeze
+
+
+def test_no_speed_lead_once_the_tension_rises_toward_the_limit():
+    """The speed part of the lead is for free motion; in contact it would crush the object."""
+    b = make()
+    trace(b, 0.0, [0.045], [0.0])
+    b.start(0.01, 0.0, 4.0)
+    aps = ramp(0.045, 0.030, 0.04)  # closing freely at 40 mm/s
+    outs = trace(b, 0.02, aps, [0.5] * len(aps))
+    free = outs[-1]
+    assert free.command == pytest.approx(free.position - 0.003)  # lead + speed lead
+    t = 0.02 + len(aps) * DT
+    contact = trace(b, t, [aps[-1] - 0.0004], [0.5 * 0.9 * 4.0])[0]  # half the force limit
+    assert contact.state == bh.CLOSING
+    assert contact.command == pytest.approx(contact.position - 0.0015)  # closing_lead only
