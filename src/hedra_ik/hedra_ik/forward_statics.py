@@ -340,10 +340,10 @@ class ForwardStatics:
         units = d / lengths[:, None]
         stretch = lengths - l0
         taut_p = self.passive & (stretch > 0.0)
-        sp = stretch * taut_p
+        sp = np.where(taut_p, stretch, 0.0)
         act_stretch = self.route @ lengths - act_l0
         act_taut = act_stretch > 0.0
-        sa = act_stretch * act_taut
+        sa = np.where(act_taut, act_stretch, 0.0)
         act_t = self.act_k * sa
         tp = self.stiffness * sp
         energy = 0.5 * float(tp @ sp + act_t @ sa) - float(self._loads_flat @ nodes.reshape(-1))

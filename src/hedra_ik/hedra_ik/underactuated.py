@@ -48,7 +48,7 @@ import time
 import numpy as np
 
 from hedra_ik import kinematics
-from hedra_ik.forward_statics import (ForwardStatics, ForwardStaticsError, log_so3,
+from hedra_ik.forward_statics import (ForwardStatics, ForwardStaticsError, log_so3, skew,
                                       solution_rest_lengths)
 from hedra_ik.solver import _vector, BASE_FRAME, IKResult, IKSolver, normalise_quaternion
 from hedra_ik.statics import StaticsResult
@@ -83,6 +83,16 @@ def rotation_error(rot, goal_rot):
     if twist > math.pi:
         twist -= 2.0 * math.pi
     return angle, tilt, twist
+
+
+def left_jacobian_inverse(phi):
+    """Return J_l(phi)^-1 of SO(3): log(exp(w) exp(phi)) = phi + J_l^-1 w + O(w^2)."""
+    theta = float(np.linalg.norm(phi))
+    k = skew(phi)
+    if theta < 1e-6:
+        return np.eye(3) - 0.5 * k + (k @ k) / 12.0
+    coef = 1.0 / theta ** 2 - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
+    return np.eye(3) - 0.5 * k + coef * (k @ k)
 
 
 def _log_batch(rel):
@@ -234,7 +244,8 @@ class UnderactuatedIK:
         else:
             rot_err = log_so3(eq.ee_rotation @ goal_rot.T)
             res = np.concatenate([pos_err, self.rotation_weight * rot_err])
-            jac[3:] *= self.rotation_weight
+            # d log(exp(w) E) / dw = J_l^-1(log E): exact also far from the goal
+            jac[3:] = self.rotation_weight * (left_jacobian_inverse(rot_err) @ jac[3:])
         short = (self.min_actuator_tension - eq.actuator_tensions) / self.fs.act_k
         active = short > 0.0
         # f_a = K_a (J_a xi - L0_a): d short/dxi = -J_a, d short/dL0 = +1 (active rows)
@@ -255,6 +266,7 @@ class UnderactuatedIK:
         (the prototype snaps between branches when a passive rim cable goes slack).
         """
         fs = self.fs
+        self.stalled = False  # set when no step within the trust region lowers the cost
         eq, l0 = self._retension(eq, l0)
         res, jac_x, direct = self._residual(eq, goal_pos, goal_rot, mode)
         cost = float(res @ res)
@@ -270,7 +282,7 @@ class UnderactuatedIK:
             jtj, jtr = jac.T @ jac, jac.T @ res
             if not np.any(jtj):
                 break  # every actuator slack: nothing moves the end-effector
-            improved = small = False
+            improved = small = crawl = False
             diag = np.diag(np.diag(jtj)) + 1e-12 * np.trace(jtj) * np.eye(len(l0))
             for _ in range(12):
                 step = -np.linalg.solve(jtj + lam * diag, jtr)
@@ -303,11 +315,15 @@ class UnderactuatedIK:
                     eq_t, trial = self._retension(eq_t, trial)
                     res_t, jac_t, direct_t = self._residual(eq_t, goal_pos, goal_rot, mode)
                     eq, l0, res, jac_x, direct = eq_t, trial, res_t, jac_t, direct_t
+                    # crawling (< 1e-4 of the cost per step, e.g. along a kink where a
+                    # passive cable goes slack): as good as stalled
+                    crawl = cost - float(res_t @ res_t) < 1e-4 * cost
                     cost = float(res_t @ res_t)
                     break
                 radius *= 0.25
                 lam *= 4.0
-            if not improved or small:
+            if not improved or small or (crawl and cost > tiny):
+                self.stalled = not improved or crawl
                 break
         return eq, l0, it
 
@@ -419,14 +435,18 @@ class UnderactuatedIK:
         cached = _ATLAS_CACHE.get(_fingerprint(self.model)) if self.use_atlas else None
         starts = self._quick_starts()
         plan = self._ranked(starts, goal_pos, goal_rot, mode, 1, cached)
+        tried = []
         for stage in range(2):
             if stage == 1:
                 if not self.use_atlas:
                     break
-                plan = self._ranked(starts, goal_pos, goal_rot, mode, self.atlas_starts,
+                plan = self._ranked(starts, goal_pos, goal_rot, mode, self.atlas_starts + 1,
                                     self.atlas())
+                plan = [p for p in plan if not any(np.array_equal(p[0], t) for t in tried)]
+                plan = plan[:self.atlas_starts]
             cap = self.quick_iter if stage == 0 else self.max_iter
             for l0, eq in plan:
+                tried.append(l0)
                 try:
                     eq, l0, iters = self._lm(l0, eq, goal_pos, goal_rot, mode, cap)
                 except ForwardStaticsError as exc:
@@ -439,9 +459,11 @@ class UnderactuatedIK:
                     best = (cost, eq, l0)
                 if self._reached(eq, goal_pos, goal_rot, mode):
                     return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
-                if self._stationary(eq, goal_pos, goal_rot, mode):
-                    # a least-squares minimum off the goal: the nearest reachable pose from
-                    # the best-ranked start (other starts would cost ~40 iterations each)
+                if self._stationary(eq, goal_pos, goal_rot, mode) or \
+                        (self.stalled and stage == 1):
+                    # a least-squares minimum off the goal (smooth, or at a kink where a
+                    # passive cable goes slack): the nearest reachable pose from the
+                    # best-ranked start of all (other starts would cost ~40 iterations each)
                     _, eq, l0 = best
                     return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
                 starts.append((l0, eq))
