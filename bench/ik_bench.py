@@ -9,10 +9,11 @@ A smooth 1000-goal end-effector trajectory (bend 10..60 deg sweeping every direc
 twist +-17 deg, contraction 0..0.2) of the paper_sim geometry with n_bodies overridden,
 solved in the same run by:
 
-- ``hedra_ik``: the package's IKSolver as shipped (previous goal's active set re-solved
-  exactly and KKT-certified; persistent warm-started proxsuite QP when that fails);
-- ``proxsuite``: the same IKSolver with the active-set reuse off, so the persistent,
-  warm-started ``proxsuite.proxqp.dense.QP`` solves every goal;
+- ``hedra_ik``: the package's IKSolver as shipped (semismooth Newton on the QP's dual,
+  started from the previous goal's active bounds; the KKT-certified active-set repair and
+  then the persistent warm-started proxsuite QP when that fails);
+- ``proxsuite``: the same IKSolver with dual Newton and the active-set reuse off, so the
+  persistent, warm-started ``proxsuite.proxqp.dense.QP`` solves every goal;
 - ``qpsolvers``: ``qpsolvers.solve_qp(..., solver="proxqp")`` rebuilt per goal;
 - ``SLSQP``: ``scipy.optimize.minimize(method="SLSQP")`` on the same QP.
 
@@ -165,7 +166,7 @@ def main(argv=None):
         t_ours, res_ours, methods = run_ours(n, goals)
         entry = {'N': n, 'hedra_ik': (t_ours, res_ours, len(goals)), 'methods': methods}
         t_px, res_px, _ = run_ours(n, subset(goals, budgets['proxsuite'].get(n, 100)),
-                                   reuse_active_set=False)
+                                   dual=False, reuse_active_set=False)
         entry['proxsuite'] = (t_px, res_px, len(t_px))
         entry['failed'] = {}
         for which in ('qpsolvers', 'SLSQP'):
@@ -202,10 +203,11 @@ def markdown(rows, info, command):
              f'{info["proxsuite"]}, qpsolvers {info["qpsolvers"]}.', '',
              'Per-goal latency of pose -> configuration -> QP -> rest lengths over a smooth '
              'goal trajectory (paper_sim geometry, n_bodies = N). `hedra_ik` is the solver as '
-             'shipped: the previous goal\'s active set is re-solved exactly and accepted only '
-             'when the KKT conditions certify it (repaired one bound at a time, at most 6), '
-             'otherwise the persistent warm-started proxsuite QP solves the goal. '
-             '`proxsuite` is the same solver with that reuse switched off (proxsuite on every '
+             'shipped: semismooth Newton on the dual of the QP (hedra_ik/dual_newton.py), '
+             'started from the previous goal\'s active bounds; when it does not converge, the '
+             'KKT-certified active-set repair and then the persistent warm-started proxsuite '
+             'QP solve the goal (the paths column counts which one did). '
+             '`proxsuite` is the same solver with both switched off (proxsuite on every '
              'goal). `qpsolvers` rebuilds proxqp per goal; `SLSQP` is scipy on the same QP. '
              'Goals: how many goals of the trajectory each solver ran (evenly spaced subset '
              'for the slow ones).', '',
@@ -220,8 +222,9 @@ def markdown(rows, info, command):
                          f'{np.percentile(t, 99) * ms:.3f} | {t.mean() * ms:.3f} | {res:.1e} |')
     lines += ['', '| N | hedra_ik paths (goals) | SLSQP / hedra_ik p50 | qpsolvers / hedra_ik '
               'p50 | proxsuite-every-goal / hedra_ik p50 | hedra_ik mean / mean at N=6 '
-              '| N / 6 |', '|---|---|---|---|---|---|---|']
+              '| hedra_ik p50 / p50 at N=6 | N / 6 |', '|---|---|---|---|---|---|---|---|']
     base = rows[0]['hedra_ik'][0].mean()
+    base_p50 = np.median(rows[0]['hedra_ik'][0])
     for row in rows:
         ours = np.median(row['hedra_ik'][0])
         paths = ', '.join(f'{k}: {v}' for k, v in row['methods'].items())
@@ -229,7 +232,8 @@ def markdown(rows, info, command):
             f'| {row["N"]} | {paths} | {np.median(row["SLSQP"][0]) / ours:.0f}x | '
             f'{np.median(row["qpsolvers"][0]) / ours:.1f}x | '
             f'{np.median(row["proxsuite"][0]) / ours:.1f}x | '
-            f'{row["hedra_ik"][0].mean() / base:.1f} | {row["N"] / rows[0]["N"]:.0f} |')
+            f'{row["hedra_ik"][0].mean() / base:.1f} | {ours / base_p50:.1f} | '
+            f'{row["N"] / rows[0]["N"]:.0f} |')
     lines += ['', 'Targets: N = 6 p50 <= 0.3 ms and p99 <= 1 ms; >= 20x faster than SLSQP; '
               'per-goal cost from N = 6 to 48 growing no faster than linearly.', END]
     return '\n'.join(lines) + '\n'

@@ -23,6 +23,7 @@ Three interchangeable linear-algebra backends share one interface (``matvec``, `
 """
 
 from functools import partial
+import math
 
 import numpy as np
 from scipy.linalg.lapack import dpbtrf, dpbtrs, dpotrf, dpotrs
@@ -255,21 +256,21 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     :param tol: accept when ``max |A q - b| <= tol`` (N)
     """
     hinv = 1.0 / h_diag
-    solve, solve_free = None, None
+    solve, solve_state = None, None  # the factorisation and the piece it belongs to
     if piece is not None:
         low, up = piece
-        solve_free = ~(low | up)
+        solve_state = low.view(np.int8) + 2 * up.view(np.int8)
         q_fixed = np.where(low, lower, np.where(up, upper, 0.0))
         rhs = b_eq - ops.matvec(q_fixed)
         lam = None
         for shift in (reg, 1e4 * reg):
             try:
-                solve = ops.factor(solve_free * hinv, shift)
+                solve = ops.factor((solve_state == 0) * hinv, shift)
                 lam = solve(rhs)
                 break
             except (np.linalg.LinAlgError, RuntimeError, ValueError):
                 solve = None
-        if lam is None or not np.all(np.isfinite(lam)):
+        if lam is None:
             return None
     g = ops.rmatvec(lam)
     q_free = g * hinv
@@ -280,14 +281,16 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     for it in range(max_iter):
         if err <= tol:
             return DualResult(q, lam, it, err, state == 1, state == 2)
-        free = state == 0
-        if not free.any():
+        if not math.isfinite(err):
             return None
         step = None
         for shift in (reg, 1e4 * reg):  # rounding can defeat the tiny shift: retry larger
             try:
-                if solve is None or not np.array_equal(free, solve_free):
-                    solve, solve_free = ops.factor(free * hinv, shift), free
+                if solve is None or not np.array_equal(state, solve_state):
+                    free = state == 0
+                    if not free.any():
+                        return None
+                    solve, solve_state = ops.factor(free * hinv, shift), state
                 step = solve(res)
                 break
             except (np.linalg.LinAlgError, RuntimeError, ValueError):

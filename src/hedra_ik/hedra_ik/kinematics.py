@@ -13,6 +13,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 EZ = np.array([0.0, 0.0, 1.0])
+_EYE = np.eye(3)
+_ARANGE = np.arange(256.0)
 
 
 def quat_to_matrix(quat):
@@ -127,9 +129,13 @@ def rotation_powers(quat, count):
         quat = matrix_to_quat(quat)
     (x, y, z), angle = quat_axis_angle(quat)
     kmat = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    ang = angle * np.arange(count)
-    return (np.eye(3) + np.sin(ang)[:, None, None] * kmat
-            + (1.0 - np.cos(ang))[:, None, None] * (kmat @ kmat))
+    kk = np.array([[-y * y - z * z, x * y, x * z], [x * y, -x * x - z * z, y * z],
+                   [x * z, y * z, -x * x - y * y]])  # K @ K for a unit axis
+    ang = _ARANGE[:count] * angle if count <= len(_ARANGE) else np.arange(count) * angle
+    out = np.multiply.outer(np.sin(ang), kmat)
+    out += np.multiply.outer(1.0 - np.cos(ang), kk)
+    out += _EYE
+    return out
 
 
 @dataclass

@@ -143,6 +143,13 @@ def _json_list(values):
 
 def _vector(values, size, what):
     """Return (array, error message)."""
+    if isinstance(values, (list, tuple)) and len(values) == size:
+        try:  # the common case, without numpy's per-call overhead
+            floats = [float(v) for v in values]
+        except (TypeError, ValueError):
+            floats = None
+        if floats is not None and all(math.isfinite(v) for v in floats):
+            return np.array(floats), ''
     try:
         arr = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -159,7 +166,7 @@ def normalise_quaternion(quat):
     arr, err = _vector(quat, 4, 'orientation_xyzw')
     if err:
         return None, err
-    norm = float(np.linalg.norm(arr))
+    norm = math.sqrt(float(arr @ arr))
     if abs(norm - 1.0) > 1e-3:
         return None, f'quaternion norm {norm:.6g} is not within 1e-3 of 1'
     return arr / norm, ''

@@ -250,7 +250,7 @@ class StaticsSolver:
             flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
         return flat.reshape(self.n_eq, m)
 
-    def node_residual(self, config, q, nodes=None):
+    def node_residual(self, config, q, nodes=None, directions=None):
         """
         Recover bar force densities and return (largest node residual in N, bar_q).
 
@@ -261,7 +261,7 @@ class StaticsSolver:
         model = self.model
         if nodes is None:
             nodes = model.node_positions(config.rotations, config.positions)
-        d = nodes[self.ia] - nodes[self.ib]
+        d = nodes[self.ia] - nodes[self.ib] if directions is None else directions
         force = self.incidence @ (q[:, None] * d)
         total = (force + model.node_loads).reshape(model.n_bodies, 4, 3)[1:]
         rot = config.rotations[1:]
@@ -611,7 +611,7 @@ class StaticsSolver:
 
     def _finish(self, config, prob, q, iterations):
         model = self.model
-        residual, bar_q = self.node_residual(config, q, prob.nodes)
+        residual, bar_q = self.node_residual(config, q, prob.nodes, prob.va[:, :3])
         lengths = prob.lengths
         tensions = q * lengths
         rest = lengths - tensions / model.stiffness
