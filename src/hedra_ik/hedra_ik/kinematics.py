@@ -210,9 +210,12 @@ class PoseFit:
 def _limit_quat(model, quat):
     """Clamp a joint rotation to the per-joint bend and twist limits."""
     n_j = model.n_bodies - 1
-    bend, direction, twist = decompose_quat(quat)
     max_bend = model.limits['max_bend'] / n_j
     max_twist = model.limits['max_twist'] / n_j
+    # bend and |twist| never exceed the rotation angle: most goals need no decomposition
+    if 2.0 * math.acos(min(1.0, abs(quat[3]))) <= min(max_bend, max_twist):
+        return quat, []
+    bend, direction, twist = decompose_quat(quat)
     reasons = []
     if bend > max_bend + 1e-12:
         reasons.append(f'bend {math.degrees(bend * n_j):.2f} deg exceeds the limit '
@@ -237,10 +240,15 @@ def snap_straight(model, quat):
     bounds than degrees of freedom), which proxsuite cannot solve to 1e-9 N.
     """
     n_j = model.n_bodies - 1
-    bend, _, twist = decompose_quat(quat)
     reach = n_j * model.spacing + model.h
-    total = bend * n_j
     tol = model.tolerances
+    # the joint's bend is 2 asin(sqrt(x^2 + y^2)) of its quaternion (swing o twist)
+    xy = math.hypot(quat[0], quat[1])
+    if 2.0 * math.asin(min(1.0, xy)) * n_j > 0.2 * max(tol['orientation'],
+                                                        tol['position'] / reach) + 1e-9:
+        return quat
+    bend, _, twist = decompose_quat(quat)
+    total = bend * n_j
     if 0.0 < total and total * reach <= 0.1 * tol['position'] \
             and total <= 0.1 * tol['orientation']:
         return joint_quat(0.0, 0.0, twist * n_j, n_j)
@@ -287,7 +295,8 @@ def fit_pose(model, position, goal):
     if reason:
         reasons.append(reason)
     config = configuration(model, quat, c, powers)
-    pos_err = float(np.linalg.norm(config.ee_position - position))
+    diff = config.ee_position - position
+    pos_err = math.sqrt(float(diff @ diff))
     axis_j, angle_j = quat_axis_angle(quat)
     she = math.sin(0.5 * angle_j * n_j)
     q_ee = (axis_j[0] * she, axis_j[1] * she, axis_j[2] * she, math.cos(0.5 * angle_j * n_j))
