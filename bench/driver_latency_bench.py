@@ -152,6 +152,8 @@ def role_driver(args):
                 n = len(writes)
                 send_now()
                 deferred.append(len(writes) == n)
+                if len(deferred) == 1:
+                    print('COMMAND', flush=True)  # the bench starts measuring after this
             drv._send_now = counted
         entered = []
         for kind, entity in drv._entities:
@@ -199,9 +201,9 @@ def calibration(path, rest):
         yaml.safe_dump({'schema': 'hedra.calibration/1', 'actuators': acts}, f)
 
 
-def start(cmd, env=None, what='process'):
+def start(cmd, env=None, what='process', stderr=None):
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                            env=env)
+                            env=env, stderr=stderr)
     line = proc.stdout.readline()
     if not line.startswith(('PTY ', 'READY')):
         proc.kill()
@@ -244,9 +246,11 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
     env = dict(os.environ)
     if driver_pythonpath:
         env['PYTHONPATH'] = driver_pythonpath + os.pathsep + env.get('PYTHONPATH', '')
+    log_path = os.path.join(tmp, f'driver-{label}.log')
+    log = open(log_path, 'w')
     driver, ready = start([sys.executable, me, '--role', 'driver', '--port', link,
                            '--baud', str(args.baud), '--calibration', cal, '--out', out],
-                          env=env, what='driver')
+                          env=env, what='driver', stderr=log)
     print(f'# {label}: {ready}', flush=True)
     ik_out = os.path.join(tmp, f'ik-{label}.json')
     ik, ready_ik = start([sys.executable, me, '--role', 'ik', '--profile', profile,
@@ -258,11 +262,26 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
     goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', qos)
     commands = []
     node.create_subscription(CableCommand, '/hedra/cable_command',
-                             lambda m: commands.append(time.monotonic()), qos)
+                             lambda m: commands.append((time.monotonic(), m.status)), qos)
     enable = node.create_client(SetBool, '/driver_node/enable')
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     pubs = []
+
+    def publish(res):
+        msg = PoseStamped()
+        msg.header.frame_id = 'hedra_base'
+        msg.header.stamp = node.get_clock().now().to_msg()
+        (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) = res.goal_position
+        (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+         msg.pose.orientation.w) = res.goal_orientation
+        t_pub = time.monotonic()
+        goal_pub.publish(msg)
+        return t_pub
+
+    def spin_until(end):
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=max(0.0, min(0.01, end - time.monotonic())))
     try:
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline and not (
@@ -275,32 +294,34 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         fut = enable.call_async(SetBool.Request(data=True))
         ex.spin_until_future_complete(fut, timeout_sec=10.0)
         assert fut.result() is not None and fut.result().success, fut.result()
+        # Warm up until the driver has followed a command (every DDS match is complete).
+        first_command = threading.Event()
+        threading.Thread(target=lambda: driver.stdout.readline() == 'COMMAND\n' and
+                         first_command.set(), daemon=True).start()
+        for k in range(80):
+            if first_command.is_set():
+                break
+            publish(poses[k % 2])
+            spin_until(time.monotonic() + args.period)
+        assert first_command.is_set(), 'the driver never followed a command'
         for k in range(args.goals + 2):
-            res = poses[k % 2]
-            msg = PoseStamped()
-            msg.header.frame_id = 'hedra_base'
-            msg.header.stamp = node.get_clock().now().to_msg()
-            (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) = \
-                res.goal_position
-            (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
-             msg.pose.orientation.w) = res.goal_orientation
-            t_pub = time.monotonic()
-            goal_pub.publish(msg)
+            t_pub = publish(poses[k % 2])
             pubs.append(t_pub)
-            end = t_pub + args.period
-            while time.monotonic() < end:
-                ex.spin_once(timeout_sec=max(0.0, min(0.01, end - time.monotonic())))
+            spin_until(t_pub + args.period)
     finally:
         node.destroy_node()
         stop(ik)
         stop(driver)
         stop(board)
+        log.close()
+    with open(log_path) as f:
+        warnings = [line.strip() for line in f if '[WARN]' in line or '[ERROR]' in line]
     with open(out) as f:
         data = json.load(f)
     writes = data['writes']
     with open(ik_out) as f:
         ik_calls = json.load(f)
-    driver_ms, hop_ms, missing = [], [], 0
+    driver_ms, hop_ms, missing = [], [], []
     to_ik_ms, in_ik_ms, after_ik_ms, to_drv_ms, in_drv_ms = [], [], [], [], []
     entered = data.get('entered', [])
     for k, t_pub in enumerate(pubs):
@@ -311,10 +332,10 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         last = before[-1] if before else ''
         first = next((t for t, w in writes if t_pub <= t < end and w != last), None)
         if first is None:
-            missing += 1
+            missing.append(k)
         else:
             driver_ms.append((first - t_pub) * 1e3)
-        hop = next((t for t in commands if t_pub <= t < end), None)
+        hop = next((t for t, _ in commands if t_pub <= t < end), None)
         if hop is not None:
             hop_ms.append((hop - t_pub) * 1e3)
         call = next(((a, b) for a, b in ik_calls if t_pub <= a < end), None)
@@ -332,7 +353,9 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
             'to_ik': percentiles(to_ik_ms), 'in_ik': percentiles(in_ik_ms),
             'after_ik': percentiles(after_ik_ms), 'to_drv': percentiles(to_drv_ms),
             'in_drv': percentiles(in_drv_ms),
-            'missing': missing, 'goals': len(pubs) - 2, 'counters': data['counters']}
+            'missing': missing, 'goals': len(pubs) - 2, 'counters': data['counters'],
+            'not_ok': sum(st != CableCommand.OK for _, st in commands),
+            'warnings': warnings}
 
 
 def row(name, st):
@@ -402,8 +425,12 @@ def main():
         print(row(f'{name}: IK callback returns -> driver callback starts', r['to_drv']))
         print(row(f'{name}: driver callback starts -> SET_TARGETS written', r['in_drv']))
     for r in results:
-        print(f"# {r['label']}: goals {r['goals']}, no SET_TARGETS {r['missing']}, "
+        print(f"# {r['label']}: goals {r['goals']}, no SET_TARGETS {len(r['missing'])} "
+              f"(goals {r['missing'][:20]}), "
+              f"CableCommands not OK {r['not_ok']}, "
               f"driver {r['counters']}")
+        for line in r['warnings'][:10]:
+            print(f"# {r['label']} driver log: {line}")
     if len(results) == 2 and results[0]['driver'] and results[1]['driver']:
         new, old = results[0]['driver'], results[1]['driver']
         print(f"# ratio this/baseline: p50 {new['p50'] / old['p50']:.2f}, "
