@@ -3,8 +3,9 @@ ROS 2 node ``estimate_node``: encoder rest lengths in, estimated end-effector po
 
 Subscribes ``/hedra/joint_states`` (sensor_msgs/JointState from hedra_driver: ``position`` is
 each actuator's clustered rest length, m; keep-last 1, so a slow estimate never builds a
-backlog and the newest state wins), runs the warm-started forward statics of
-:class:`hedra_ik.pose_estimate.PoseEstimator` (passive cables as built) on every message and
+backlog and the newest state wins), runs the forward statics of
+:class:`hedra_ik.pose_estimate.PoseEstimator` (passive cables as built; it follows the robot's
+equilibrium branch from the last estimate, or from upright after a start) on every message and
 publishes ``/hedra/ee_pose_estimate`` (PoseStamped, frame ``hedra_base``, stamped with the
 joint state's stamp) and, when someone listens, ``/hedra/estimate_markers`` (MarkerArray,
 bars and cables coloured by tension). A joint state without every actuator, with a
