@@ -46,6 +46,14 @@ def _descriptor(key):
         FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)])
 
 
+def _warm(solver):
+    """Prepare an IK before it serves goals (the underactuated IK builds its reach atlas)."""
+    warm_up = getattr(solver, 'warm_up', None)
+    if warm_up is not None:
+        warm_up()
+    return solver
+
+
 def _pose_msg(position, quat):
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
@@ -138,7 +146,7 @@ class IKNode(Node):
                 self.declare_parameter(key, value, _descriptor(key))
         self.declare_parameter('gravity', list(base['gravity']), ParameterDescriptor(
             description='gravity vector in hedra_base, m/s^2'))
-        self._solver = solver_for(self._profile_from({}))
+        self._solver = _warm(solver_for(self._profile_from({})))
         self.add_pre_set_parameters_callback(self._pre_set)
         self.add_on_set_parameters_callback(self._on_set)
         self._cmd_pub = self.create_publisher(CableCommand, '/hedra/cable_command', COMMAND_QOS)
@@ -189,7 +197,7 @@ class IKNode(Node):
     def _on_set(self, params):
         changes = {p.name: p.value for p in params}
         try:
-            solver = solver_for(self._profile_from(changes))
+            solver = _warm(solver_for(self._profile_from(changes)))
         except (ValueError, RuntimeError, TypeError) as exc:
             reason = f'rejected: {exc}'
             self.get_logger().warning(f'parameter change {sorted(changes)} {reason}')

@@ -205,6 +205,11 @@ class UnderactuatedIK:
         self._last = None  # last goal's equilibrium (warm start)
         self._last_l0 = None
 
+    def warm_up(self):
+        """Build the reach atlas now (about 1 s once per robot model) rather than in a goal."""
+        self.atlas()
+        return self
+
     def forget(self):
         """Forget the last goal's solution (the next goal is solved cold)."""
         self._last = None
