@@ -225,6 +225,20 @@ def _root(t0, v0, t1, v1):
     return t0 + (t1 - t0) * v0 / (v0 - v1) if v0 != v1 else t0
 
 
+def _shifts(free, n_rows, reg):
+    """
+    Return the diagonal shifts to try for a Newton matrix with these cables free.
+
+    Fewer free cables than rows make it singular: shift it (the ``reg`` note of
+    :func:`solve_dual`). Otherwise try it unshifted first, which is more accurate (the
+    shift's relative error times the condition number, ~1e4 here, shows in the residual);
+    rounding can still defeat a tiny shift, hence the larger one last.
+    """
+    if int(free.sum()) >= n_rows:
+        return (0.0, reg, 1e4 * reg)
+    return (reg, 1e4 * reg)
+
+
 def _state(q_free, lower, upper):
     """Return each cable's piece: 0 strictly inside its bounds, 1 at lower, 2 at upper."""
     state = (q_free <= lower).view(np.int8)
@@ -263,9 +277,10 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         q_fixed = np.where(low, lower, np.where(up, upper, 0.0))
         rhs = b_eq - ops.matvec(q_fixed)
         lam = None
-        for shift in (reg, 1e4 * reg):
+        free = solve_state == 0
+        for shift in _shifts(free, ops.n, reg):
             try:
-                solve = ops.factor((solve_state == 0) * hinv, shift)
+                solve = ops.factor(free * hinv, shift)
                 lam = solve(rhs)
                 break
             except (np.linalg.LinAlgError, RuntimeError, ValueError):
@@ -284,12 +299,17 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         if not math.isfinite(err):
             return None
         step = None
-        for shift in (reg, 1e4 * reg):  # rounding can defeat the tiny shift: retry larger
+        free = None
+        for shift in (0.0, reg, 1e4 * reg):
             try:
                 if solve is None or not np.array_equal(state, solve_state):
-                    free = state == 0
-                    if not free.any():
-                        return None
+                    if free is None:
+                        free = state == 0
+                        if not free.any():
+                            return None
+                        shifts = _shifts(free, ops.n, reg)
+                    if shift not in shifts:
+                        continue
                     solve, solve_state = ops.factor(free * hinv, shift), state
                 step = solve(res)
                 break

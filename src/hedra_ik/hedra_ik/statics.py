@@ -460,13 +460,14 @@ class StaticsSolver:
     def _solve_dual(self, config, prob):
         """Semismooth Newton on the dual, warm, then cold; return a result or None."""
         ops = self._dual_ops(prob)
-        tol = 0.01 * self.model.tolerances['residual']
+        tol = 0.1 * self.model.tolerances['residual']  # the node residual is checked too
         lam, piece = self._lam, self._piece
         self._lam = self._piece = None
         if lam is None and piece is None:
             return None
+        # a large jump can change the state of many cables, about one per iteration
         out = dual_newton.solve_dual(ops, prob.h_diag, prob.b_eq, prob.lower, prob.upper,
-                                     lam, tol, piece=piece)
+                                     lam, tol, max_iter=max(150, self.m), piece=piece)
         if out is None:
             return None
         result = self._finish(config, prob, out.q, out.iterations)
