@@ -244,8 +244,8 @@ def snap_straight(model, quat):
     tol = model.tolerances
     # the joint's bend is 2 asin(sqrt(x^2 + y^2)) of its quaternion (swing o twist)
     xy = math.hypot(quat[0], quat[1])
-    if 2.0 * math.asin(min(1.0, xy)) * n_j > 0.2 * max(tol['orientation'],
-                                                        tol['position'] / reach) + 1e-9:
+    bound = 0.2 * max(tol['orientation'], tol['position'] / reach) + 1e-9
+    if 2.0 * math.asin(min(1.0, xy)) * n_j > bound:
         return quat
     bend, _, twist = decompose_quat(quat)
     total = bend * n_j
