@@ -21,7 +21,10 @@ by then).  Reported in the same run:
 - ``driver``: publish -> SET_TARGETS written, with this checkout's driver;
 - ``baseline`` (``--baseline-rev REV``, default the commit before split-phase I/O): the same
   measurement with the driver code of ``REV`` (``git archive`` into a temporary directory),
-  so the ratio compares both drivers on the same machine at the same time.
+  so the ratio compares both drivers on the same machine at the same time; the two drivers
+  alternate ``--rounds`` times (fresh processes each time) so that drifting load hits both.
+- a breakdown per hop from the IK process's callback start and end and the driver
+  process's command callback start.
 
 Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 200``
 """
@@ -349,13 +352,27 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
                 to_drv_ms.append((cb - call[1]) * 1e3)
                 if first is not None:
                     in_drv_ms.append((first - cb) * 1e3)
-    return {'label': label, 'driver': percentiles(driver_ms), 'hop': percentiles(hop_ms),
-            'to_ik': percentiles(to_ik_ms), 'in_ik': percentiles(in_ik_ms),
-            'after_ik': percentiles(after_ik_ms), 'to_drv': percentiles(to_drv_ms),
-            'in_drv': percentiles(in_drv_ms),
-            'missing': missing, 'goals': len(pubs) - 2, 'counters': data['counters'],
-            'not_ok': sum(st != CableCommand.OK for _, st in commands),
-            'warnings': warnings}
+    return {'label': label, 'driver': driver_ms, 'hop': hop_ms, 'to_ik': to_ik_ms,
+            'in_ik': in_ik_ms, 'after_ik': after_ik_ms, 'to_drv': to_drv_ms,
+            'in_drv': in_drv_ms, 'missing': missing, 'goals': len(pubs) - 2,
+            'counters': [data['counters']],
+            'not_ok': sum(st != CableCommand.OK for _, st in commands), 'warnings': warnings}
+
+
+SERIES = ('driver', 'hop', 'to_ik', 'in_ik', 'after_ik', 'to_drv', 'in_drv')
+
+
+def merge(passes):
+    """Merge the passes of one driver (rounds) and turn the series into percentiles."""
+    out = dict(passes[0])
+    for other in passes[1:]:
+        for key in SERIES + ('missing', 'counters', 'warnings'):
+            out[key] = out[key] + other[key]
+        out['goals'] += other['goals']
+        out['not_ok'] += other['not_ok']
+    for key in SERIES:
+        out[key] = percentiles(out[key])
+    return out
 
 
 def row(name, st):
@@ -382,6 +399,8 @@ def main():
     ap.add_argument('--baud', type=int, default=115200)
     ap.add_argument('--baseline-rev', default=BASELINE_REV,
                     help='git revision of the baseline driver ("none": skip the baseline)')
+    ap.add_argument('--rounds', type=int, default=2,
+                    help='alternate the drivers this many times (goals split between rounds)')
     ap.add_argument('--role', choices=['bench', 'ik', 'driver'], default='bench')
     ap.add_argument('--port')
     ap.add_argument('--calibration')
@@ -403,10 +422,17 @@ def main():
         calibration(os.path.join(tmp, 'cal.yaml'), poses[0].actuator_rest_lengths['a0'])
         rclpy.init()
         try:
-            results = [run_pass(args, tmp, 'driver', None, poses, profile)]
+            drivers = [('driver', None)]
             if args.baseline_rev != 'none':
-                results.append(run_pass(args, tmp, 'baseline',
-                                        baseline_tree(args.baseline_rev, tmp), poses, profile))
+                drivers.append(('baseline', baseline_tree(args.baseline_rev, tmp)))
+            passes = {label: [] for label, _ in drivers}
+            per_round = argparse.Namespace(**vars(args))
+            per_round.goals = max(1, args.goals // args.rounds)
+            for rnd in range(args.rounds):  # alternate, so that both see the same machine
+                for label, path in drivers:
+                    passes[label].append(run_pass(per_round, tmp, f'{label}{rnd}', path,
+                                                  poses, profile))
+            results = [dict(merge(passes[label]), label=label) for label, _ in drivers]
         finally:
             rclpy.try_shutdown()
     load = os.getloadavg()
@@ -431,10 +457,12 @@ def main():
               f"driver {r['counters']}")
         for line in r['warnings'][:10]:
             print(f"# {r['label']} driver log: {line}")
-    if len(results) == 2 and results[0]['driver'] and results[1]['driver']:
-        new, old = results[0]['driver'], results[1]['driver']
-        print(f"# ratio this/baseline: p50 {new['p50'] / old['p50']:.2f}, "
-              f"p99 {new['p99'] / old['p99']:.2f}, max {new['max'] / old['max']:.2f}")
+    for key, what in (('driver', 'goal -> SET_TARGETS'),
+                      ('after_ik', 'IK callback returns -> SET_TARGETS')):
+        if len(results) == 2 and results[0][key] and results[1][key]:
+            new, old = results[0][key], results[1][key]
+            print(f"# ratio this/baseline, {what}: p50 {new['p50'] / old['p50']:.2f}, "
+                  f"p99 {new['p99'] / old['p99']:.2f}, max {new['max'] / old['max']:.2f}")
 
 
 if __name__ == '__main__':
