@@ -211,9 +211,25 @@ def summary(rows):
 CLOSED_LOOP = {
     'paper_sim': [(45.0, 60.0, 10.0, 0.1), (90.0, 0.0, 0.0, 0.0), (0.0, 0.0, -30.0, 0.3),
                   (75.0, 210.0, -30.0, 0.1)],
-    'prototype': [(0.0, 0.0, 0.0, 0.0), (20.0, 0.0, 0.0, 0.0), (45.0, 90.0, 0.0, 0.0),
-                  (0.0, 0.0, 30.0, 0.0), (0.0, 0.0, 0.0, 0.1)],
+    # The prototype's IK is the underactuated one, which takes only poses three cables reach:
+    # the goals are equilibria of actuator rest-length changes (m; a0 a1 a2) ramped from
+    # upright; the table shows the shape of each (bend, its direction, twist, contraction).
+    'prototype': [(0.0, 0.0, 0.0), (0.0, -0.0055, 0.0), (-0.03, 0.015, 0.015),
+                  (0.015, -0.03, 0.015), (-0.01, -0.01, -0.01)],
 }
+
+
+def prototype_goal(delta, steps=30):
+    """Return ((position, quaternion xyzw), shape in degrees) of a rest-length change."""
+    from hedra_ik.underactuated import UnderactuatedIK
+    uik = UnderactuatedIK('prototype')
+    eq = uik.reference_eq
+    for k in range(1, steps + 1):
+        eq = uik.equilibrium(uik.reference_l0 + np.asarray(delta) * k / steps, eq)
+    cfg = uik.equilibrium_configuration(eq)
+    shape = (math.degrees(cfg.bend), math.degrees(cfg.direction), math.degrees(cfg.twist),
+             cfg.contraction)
+    return (eq.ee_position, eq.ee_quat), shape
 
 
 def closed_loop(timeout):
@@ -233,7 +249,11 @@ def closed_loop(timeout):
             procs = cl.start_processes(work, profile)
             try:
                 for s in shapes:
-                    res = cl.watch_goal(ctx, cl.shape_goal(profile, *s), timeout=timeout)
+                    if profile == 'prototype':
+                        goal, s = prototype_goal(s)
+                    else:
+                        goal = cl.shape_goal(profile, *s)
+                    res = cl.watch_goal(ctx, goal, timeout=timeout)
                     held = res['held']
                     held_txt = '-' if held is None else \
                         f'{held[0] * 1000:.2f} mm / {math.degrees(held[1]):.2f}°'
@@ -241,7 +261,7 @@ def closed_loop(timeout):
                     final_txt = '-' if final is None else \
                         f'{final[0] * 1000:.2f} mm / {math.degrees(final[1]):.2f}°'
                     reach = '-' if res['reach_time'] is None else f'{res["reach_time"]:.1f}'
-                    print(f'| {profile} | {s[0]:g} | {s[1]:g} | {s[2]:g} | {s[3]:g} | '
+                    print(f'| {profile} | {s[0]:.3g} | {s[1]:.3g} | {s[2]:.3g} | {s[3]:.3g} | '
                           f'{"yes" if res["reached"] else "no"} | {reach} | {held_txt} | '
                           f'{final_txt} | {res["reenabled"]} |', flush=True)
             finally:
