@@ -102,3 +102,18 @@ def test_estimate_follows_the_branch_from_upright(estimator, cold):
     assert est.ok, est.message
     assert np.linalg.norm(est.ee_position - ramp.ee_position) <= 1e-6
     estimator.reset()
+
+
+def test_seed_from_the_ik_prediction(estimator):
+    """Seeded with the IK's equilibrium for its command, the estimate continues from it."""
+    uik = estimator.uik
+    angles = np.radians([0.0, 120.0, -120.0])
+    target = uik.reference_l0 - 0.03 * np.cos(np.radians(200.0) - angles)
+    ramp = _ramp(uik, target)
+    result = uik.solve_position(ramp.ee_position)
+    assert result.code == 'OK', result.message
+    lengths = np.array([result.actuator_rest_lengths[a] for a in uik.model.actuator_names])
+    estimator.seed(result.extra['equilibrium'], lengths)
+    est = estimator.estimate(lengths + 1e-5)
+    assert est.ok and np.linalg.norm(est.ee_position - ramp.ee_position) < 1e-4
+    estimator.reset()
