@@ -50,7 +50,8 @@ class DenseOps:
     def factor(self, weights, reg):
         """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
         mmat = (self.amat * weights) @ self.amat.T
-        mmat.flat[::self.n + 1] += reg * np.trace(mmat) / self.n
+        if reg:
+            mmat.flat[::self.n + 1] += reg * np.trace(mmat) / self.n
         # LAPACK directly: numpy.linalg.solve costs several times more at this size
         chol, info = dpotrf(mmat, lower=0, clean=0, overwrite_a=1)
         if info != 0:
@@ -86,8 +87,9 @@ class SparseOps:
         """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
         scaled = self.amat.multiply(weights[None, :]).tocsr()
         mmat = scaled @ self.amat_t
-        shift = reg * mmat.diagonal().mean()
-        mmat = (mmat + shift * identity(self.n, format='csr')).tocsc()
+        if reg:
+            mmat = mmat + reg * mmat.diagonal().mean() * identity(self.n, format='csr')
+        mmat = mmat.tocsc()
         return splu(mmat).solve
 
 
@@ -137,7 +139,8 @@ class BandedOps:
         flat = band.reshape(-1)  # a view (ndarray.flat assignment is far slower)
         flat[idx_d] = diag.reshape(-1)[sel_d]
         flat[idx_o] = off.reshape(-1)
-        band[self.HALF] += reg * band[self.HALF].mean()
+        if reg:
+            band[self.HALF] += reg * band[self.HALF].mean()
         chol, info = dpbtrf(band, lower=0, overwrite_ab=1)
         if info != 0:
             raise np.linalg.LinAlgError('normal matrix not positive definite')

@@ -145,8 +145,10 @@ class StaticsSolver:
             bl[3 * j:3 * j + 3, col] = -d
         self.bar_local = bl
         self.bar_pinv = np.linalg.pinv(bl)
+        self._bar_rest = (np.eye(12) - bl @ self.bar_pinv).T  # local -> local - bl bar_q
         self.act_first = np.array([a.route_index[0] for a in model.actuators], dtype=int)
         self.act_k = np.array([a.stiffness for a in model.actuators])
+        self._one_cable_each = all(len(a.route_index) == 1 for a in model.actuators)
         self.route_matrix = np.zeros((len(model.actuators), self.m))
         for row, act in enumerate(model.actuators):
             self.route_matrix[row, list(act.route_index)] = 1.0
@@ -188,7 +190,10 @@ class StaticsSolver:
         gx, gy, gz = model.gravity * self.moment_scale
         self._gravity_cross = np.array([[0.0, -gz, gy], [gz, 0.0, -gx], [-gy, gx, 0.0]])
         self._iab = np.concatenate((self.ia, self.ib))
-        self._c1, self._c2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+        eps = np.zeros((3, 3, 3))
+        eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+        eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+        self._levi_civita = eps.reshape(3, 9).T * self.moment_scale  # (r d^T) -> r x d / h
         self._upper_const = model.stiffness.copy() if model.l0_min <= 0 else None
         self._lower = np.full(self.m, model.q_min)
         self._qp = None
@@ -201,7 +206,7 @@ class StaticsSolver:
         m = self.m
         rot = config.rotations
         # node offsets from their body's origin, then world positions
-        offs = np.einsum('kij,nj->kni', rot, model.nodes_local)
+        offs = np.matmul(model.nodes_local, rot.transpose(0, 2, 1))
         nodes = (offs + config.positions[:, None, :]).reshape(-1, 3)
         offs = offs.reshape(-1, 3)
         d = nodes[self.ia] - nodes[self.ib]
@@ -209,9 +214,8 @@ class StaticsSolver:
         # moments (scaled by 1/h) of the unit force densities about the body origins
         r = offs[self._iab]
         dd = np.concatenate((d, d))
-        mom = r[:, self._c1] * dd[:, self._c2]
-        mom -= r[:, self._c2] * dd[:, self._c1]
-        mom *= self.moment_scale
+        # r x d through the Levi-Civita symbol: fewer numpy calls than by components
+        mom = (r[:, :, None] * dd[:, None, :]).reshape(-1, 9) @ self._levi_civita
         va = np.empty((m, 6))
         va[:, :3] = d
         va[:, 3:] = mom[:m]
@@ -265,10 +269,10 @@ class StaticsSolver:
         force = self.incidence @ (q[:, None] * d)
         total = (force + model.node_loads).reshape(model.n_bodies, 4, 3)[1:]
         rot = config.rotations[1:]
-        local = np.einsum('kji,knj->kni', rot, total).reshape(-1, 12)
+        local = np.matmul(total, rot).reshape(-1, 12)  # each body's node loads, body frame
         bar_q = local @ self.bar_pinv.T
-        rest = (local - bar_q @ self.bar_local.T).reshape(-1, 4, 3)
-        world = np.einsum('kij,knj->kni', rot, rest)
+        rest = (local @ self._bar_rest).reshape(-1, 4, 3)  # what the bars cannot balance
+        world = np.matmul(rest, rot.transpose(0, 2, 1))
         return float(np.abs(world).max()), bar_q
 
     # ----------------------------------------------------------------- solving
@@ -617,7 +621,10 @@ class StaticsSolver:
         tensions = q * lengths
         rest = lengths - tensions / model.stiffness
         act_t = tensions[self.act_first]
-        act_l0 = self.route_matrix @ lengths - act_t / self.act_k
+        if self._one_cable_each:
+            act_l0 = rest[self.act_first]
+        else:
+            act_l0 = self.route_matrix @ lengths - act_t / self.act_k
         result = StaticsResult(True, 'OK', '', q, lengths, tensions, rest, act_t, act_l0,
                                bar_q, residual, iterations)
         spread = 0.0  # equal tension along every clustered route, N
