@@ -27,7 +27,7 @@ def test_line_maximum_matches_brute_force():
             continue
         t = dn._line_maximum(a, c, s, lower, upper, slope0)
         grid = np.linspace(0, 50, 20001)
-        values = np.array([dphi(x) for x in grid])
+        values = db - np.clip(a + grid[:, None] * c, lower, upper) @ s
         if np.all(values > 0) and dphi(1e6) > 0:
             assert t is None  # unbounded along the line
             continue
