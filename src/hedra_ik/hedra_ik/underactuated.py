@@ -196,6 +196,7 @@ class UnderactuatedIK:
         self.use_atlas = True
         self.quick_iter = 8  # iterations for the quick starts before the atlas is tried
         self.atlas_starts = 3
+        self.start_spacing = 0.005  # m of rest length between the atlas starts tried
         self.passive_l0, _ = self.fs.rest_vectors(None, self.ik.reference.statics
                                                   .actuator_rest_lengths)
         ref = self.ik.reference
@@ -371,7 +372,8 @@ class UnderactuatedIK:
             atlas = _ATLAS_CACHE[key] = Atlas(self)
         return atlas
 
-    def _rank(self, l0s, positions, rotations, jacobians, goal_pos, goal_rot, mode, count):
+    def _rank(self, l0s, positions, rotations, jacobians, goal_pos, goal_rot, mode, count,
+              avoid=()):
         """
         Return the indices of the ``count`` starts with the least predicted cost.
 
@@ -392,7 +394,14 @@ class UnderactuatedIK:
         step *= np.minimum(1.0, 2.0 * self.max_radius / np.maximum(size, 1e-300))[:, None]
         after = res + (jac @ step[:, :, None])[:, :, 0]
         cost = np.einsum('ij,ij->i', after, after)
-        return list(np.argsort(cost)[:count])
+        chosen, taken = [], [np.asarray(a) for a in avoid]
+        for i in np.argsort(cost):  # the best, then others start_spacing of L0 apart
+            if all(np.max(np.abs(l0s[i] - t)) > self.start_spacing for t in taken):
+                chosen.append(i)
+                taken.append(l0s[i])
+                if len(chosen) == count:
+                    break
+        return chosen
 
     def _quick_starts(self):
         """Return the last goal's solution (if any) and the reference equilibrium."""
@@ -401,7 +410,7 @@ class UnderactuatedIK:
             starts.insert(0, (self._last_l0.copy(), self._last))
         return starts
 
-    def _ranked(self, starts, goal_pos, goal_rot, mode, count, atlas=None):
+    def _ranked(self, starts, goal_pos, goal_rot, mode, count, atlas=None, avoid=()):
         """Return up to ``count`` (l0, eq) starts: the given ones and the atlas's, ranked."""
         l0s = [l0 for l0, _ in starts]
         eqs = [eq for _, eq in starts]
@@ -416,7 +425,7 @@ class UnderactuatedIK:
             jac = np.concatenate([np.reshape(jac, (-1, 6, len(self.reference_l0))),
                                   atlas.jacobians])
         order = self._rank(np.asarray(l0s), np.asarray(pos), np.asarray(rot),
-                           np.asarray(jac), goal_pos, goal_rot, mode, count)
+                           np.asarray(jac), goal_pos, goal_rot, mode, count, avoid)
         return [(np.array(l0s[i], dtype=float), eqs[i]) for i in order]
 
     # ------------------------------------------------------------------ goals
@@ -445,10 +454,8 @@ class UnderactuatedIK:
             if stage == 1:
                 if not self.use_atlas:
                     break
-                plan = self._ranked(starts, goal_pos, goal_rot, mode, self.atlas_starts + 1,
-                                    self.atlas())
-                plan = [p for p in plan if not any(np.array_equal(p[0], t) for t in tried)]
-                plan = plan[:self.atlas_starts]
+                plan = self._ranked(starts, goal_pos, goal_rot, mode, self.atlas_starts,
+                                    self.atlas(), avoid=tried)
             cap = self.quick_iter if stage == 0 else self.max_iter
             for l0, eq in plan:
                 tried.append(l0)
@@ -464,11 +471,11 @@ class UnderactuatedIK:
                     best = (cost, eq, l0)
                 if self._reached(eq, goal_pos, goal_rot, mode):
                     return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
-                if self._stationary(eq, goal_pos, goal_rot, mode) or \
-                        (self.stalled and stage == 1):
-                    # a least-squares minimum off the goal (smooth, or at a kink where a
-                    # passive cable goes slack): the nearest reachable pose from the
-                    # best-ranked start of all (other starts would cost ~40 iterations each)
+                if self._stationary(eq, goal_pos, goal_rot, mode):
+                    # a smooth least-squares minimum off the goal: the nearest reachable
+                    # pose from the best-ranked start (other starts would cost ~40
+                    # iterations each); a stalled start (a kink where a passive cable goes
+                    # slack) leaves the next atlas start to try
                     _, eq, l0 = best
                     return self._finish(eq, l0, total, goal_pos, goal_rot, mode, start_time)
                 starts.append((l0, eq))
