@@ -443,19 +443,23 @@ class UnderactuatedIK:
 
         Starts are the last goal's solution, the reference equilibrium and, once built, the
         atlas; the second stage (which builds the atlas on first need) also ranks where the
-        first stage stopped.
+        first stage stopped; the last resort is the reference, if not tried yet.
         """
         best, error, total = None, None, 0
         cached = _ATLAS_CACHE.get(_fingerprint(self.model)) if self.use_atlas else None
         starts = self._quick_starts()
         plan = self._ranked(starts, goal_pos, goal_rot, mode, 1, cached)
         tried = []
-        for stage in range(2):
+        for stage in range(3):
             if stage == 1:
                 if not self.use_atlas:
-                    break
+                    continue
                 plan = self._ranked(starts, goal_pos, goal_rot, mode, self.atlas_starts,
                                     self.atlas(), avoid=tried)
+            elif stage == 2:  # last resort: the whole way from upright
+                if any(np.array_equal(t, self.reference_l0) for t in tried):
+                    break
+                plan = [(self.reference_l0.copy(), self.reference_eq)]
             cap = self.quick_iter if stage == 0 else self.max_iter
             for l0, eq in plan:
                 tried.append(l0)
