@@ -295,11 +295,15 @@ class SerialLink:
             with self._lock:
                 if self._fault is not None:
                     continue  # the owner closes the link; ignore what still arrives
-                for frame in self.parser.feed(data):
-                    self.frames_received += 1
-                    self._dispatch(frame, now)
-                    if self._fault is not None:
-                        break
+                try:
+                    for frame in self.parser.feed(data):
+                        self.frames_received += 1
+                        self._dispatch(frame, now)
+                        if self._fault is not None:
+                            break
+                except Exception as exc:  # noqa: B902 - a bad frame must not end the thread
+                    self._set_fault_locked(f'reader failed on a frame: '
+                                           f'{type(exc).__name__}: {exc}')
 
     def _set_fault(self, why: str) -> None:
         with self._lock:

@@ -198,3 +198,22 @@ def test_read_error_in_the_reader_is_a_link_loss_not_a_crash(board):
     assert isinstance(link.request(p.GetStatus()), p.Status)
     link.close()
     assert not reader_threads()
+
+
+def test_a_reader_failure_on_a_frame_is_a_link_loss(board, monkeypatch):
+    link = connect(SerialLink(board.link))
+
+    def broken(frame, now):
+        raise struct_error('unpack requires a buffer of 48 bytes')
+    monkeypatch.setattr(link, '_dispatch', broken)
+    with pytest.raises(LinkLost, match='reader failed'):
+        link.request(p.GetStatus())
+    assert link.state == DISCONNECTED and not reader_threads()
+    monkeypatch.undo()
+    assert poll_until(link, 3.0)
+    link.close()
+
+
+def struct_error(message):
+    import struct
+    return struct.error(message)
