@@ -253,6 +253,24 @@ def _dual_value(lam, b_eq, h_diag, q, g):
     return float(lam @ b_eq + q @ (0.5 * h_diag * q - g))
 
 
+def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper):
+    """
+    Return the :class:`DualResult`, with the active set to start the next goal from.
+
+    At a degenerate solution some cables sit exactly at a bound while free in the piece
+    whose Newton matrix solved it (the upright robot: most rim cables at ``q_min``). That
+    piece is the better start for the next goal: its matrix is regular, and a goal that
+    lifts those cables off the bound is then one step away instead of one line search per
+    cable.
+    """
+    if solve_state is not None and not np.array_equal(state, solve_state):
+        moved = state != solve_state
+        gap = np.minimum(np.abs(q_free - lower), np.abs(q_free - upper))[moved]
+        if np.all(gap <= 1e-9 * (1.0 + np.maximum(np.abs(lower), np.abs(upper))[moved])):
+            state = solve_state
+    return DualResult(q, lam, iterations, err, state == 1, state == 2)
+
+
 def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-14,
                piece=None):
     """
@@ -298,7 +316,7 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     err = float(np.abs(res).max())
     for it in range(max_iter):
         if err <= tol:
-            return DualResult(q, lam, it, err, state == 1, state == 2)
+            return _result(q, lam, it, err, state, solve_state, q_free, lower, upper)
         if not math.isfinite(err):
             return None
         step = None
@@ -351,5 +369,5 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         res = b_eq - ops.matvec(q)
         err = float(np.abs(res).max())
     if err <= tol:
-        return DualResult(q, lam, max_iter, err, state == 1, state == 2)
+        return _result(q, lam, max_iter, err, state, solve_state, q_free, lower, upper)
     return None

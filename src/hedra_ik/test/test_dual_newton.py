@@ -119,3 +119,22 @@ def test_warm_start_from_the_previous_active_set_is_one_factorisation():
             iterations.append(res.statics.iterations)
     # a factorisation for the previous active set, then at most a refinement solve
     assert np.median(iterations) <= 1
+
+
+def test_degenerate_upright_keeps_a_regular_start_for_the_next_goal():
+    """
+    Alternating between the upright prototype (most cables at q_min) and a bend.
+
+    The upright solution is degenerate; the active set kept for the next goal is the
+    regular one that solved it, so going back to the bend is one factorisation, not one
+    line search per cable lifted off its bound.
+    """
+    solver = IKSolver('prototype')
+    poses = [solver.solve_shape(b, 0.0) for b in (0.0, 0.1)]
+    for i in range(8):
+        p = poses[i % 2]
+        res = solver.solve_pose(p.goal_position, p.goal_orientation)
+        assert res.success, res.message
+        assert res.statics.extra['method'] == 'dual-newton'
+        if i >= 2:
+            assert res.statics.iterations <= 1
