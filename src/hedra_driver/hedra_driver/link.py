@@ -41,6 +41,8 @@ CONNECTING = 'CONNECTING'
 CONNECTED = 'CONNECTED'
 
 READ_TIMEOUT = 0.05  # the reader thread's read timeout, s (a stop also cancels the read)
+READ_BATCH = 16  # a read shorter than this waits READ_NAP for the rest of the frame
+READ_NAP = 0.0005  # s
 
 
 class LinkError(Exception):
@@ -122,6 +124,7 @@ class SerialLink:
         self._completed: Deque[Tuple[p.Message, p.Message]] = deque(maxlen=64)
         self._fault: Optional[str] = None
         self._unanswered_since: Optional[float] = None
+        self._last_heard: Optional[float] = None  # when the last valid frame arrived
         self._reader: Optional[threading.Thread] = None
         self._stop_reader_event = threading.Event()
 
@@ -206,6 +209,7 @@ class SerialLink:
             self._pending.clear()
             self._completed.clear()
             self._unanswered_since = None
+            self._last_heard = None
             self.last_status = None
         self._start_reader()
         hello = self._transact(p.HelloReq())
@@ -291,6 +295,19 @@ class SerialLink:
                 return
             if not data or stop.is_set():
                 continue
+            if len(data) < READ_BATCH:
+                # At the line's pace a read returns a byte or two: without a pause this
+                # thread would wake (and take the GIL) for every byte, starving the
+                # executor and any board simulated in this process. A short nap lets the
+                # rest of the frame arrive (a few bytes at 115200 baud).
+                stop.wait(READ_NAP)
+                try:
+                    more = ser.read(ser.in_waiting) if ser.in_waiting else b''
+                except Exception as exc:  # noqa: B902 - any failure of the port is a link loss
+                    if not stop.is_set():
+                        self._set_fault(f'read failed: {exc}')
+                    return
+                data += more
             now = self.clock()
             with self._lock:
                 if self._fault is not None:
@@ -298,6 +315,7 @@ class SerialLink:
                 try:
                     for frame in self.parser.feed(data):
                         self.frames_received += 1
+                        self._last_heard = now
                         self._dispatch(frame, now)
                         if self._fault is not None:
                             break
@@ -399,6 +417,10 @@ class SerialLink:
                 del self._pending[seq]
                 self.timeouts += 1
             silent = self._unanswered_since
+            if silent is not None and self._last_heard is not None:
+                # A board that still answers, late (replies to requests already counted
+                # as timed out), is slow, not lost: silence counts from its last frame.
+                silent = max(silent, self._last_heard)
             if why is None and silent is not None and \
                     now - silent > self.timeout * (self.retries + 1):
                 why = f'no reply for {(now - silent) * 1000:.0f} ms'

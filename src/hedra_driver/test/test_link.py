@@ -185,6 +185,22 @@ def test_silence_after_send_loses_the_link_within_200_ms(board):
     assert poll_until(link, 3.0)
 
 
+def test_a_board_answering_late_is_slow_not_lost(board):
+    """Replies later than ``timeout`` time their requests out, but the link stays up."""
+    link = connect(SerialLink(board.link, timeout=0.05, retries=2))
+    board.set_reply_delay(0.08)  # every reply after its request's 50 ms
+    start = time.monotonic()
+    while time.monotonic() - start < 0.8:  # far beyond timeout * (retries + 1) = 150 ms
+        if link.in_flight < 2:
+            link.send(p.GetStatus())
+        link.check()  # raises LinkLost if the link were declared lost
+        time.sleep(0.02)
+    assert link.timeouts >= 3 and link.frames_received >= 3
+    assert link.state == CONNECTED
+    board.set_reply_delay(0.0)
+    link.close()
+
+
 def test_read_error_in_the_reader_is_a_link_loss_not_a_crash(board):
     link = connect(SerialLink(board.link))
     assert len(reader_threads()) == 1
