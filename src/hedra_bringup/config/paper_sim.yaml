@@ -101,7 +101,10 @@ gripper_node:
     default_max_effort: 15.0    # N of cable tension for a goal with max_effort 0 (gripper)
     effort_per_amp: 35.0        # N/A, = the calibration's gripper tension_per_amp
     free_current: 0.08          # A, = the calibration's gripper free_current
-    current_limit_margin: 1.25  # current limit = free + margin * max_effort / effort_per_amp
+    current_limit_margin: 1.5   # current limit = free + margin * max_effort / effort_per_amp;
+                                # 1.25 elsewhere: holding the ball, the tension peaked at
+                                # 1.22 x max_effort on this loaded 2-core VM and latched
+                                # OVERCURRENT once in a clean-clone test run of the demo
     max_speed: 0.004            # m/s of pull (bringup: slow closing, ~9 mm/s of aperture,
                                 # see stall_velocity_threshold; gripper: 0 = the
                                 # calibration's 0.02 m/s)
