@@ -22,7 +22,6 @@ Three interchangeable linear-algebra backends share one interface (``matvec``, `
 - :class:`SparseOps` (sparse LU) for large models with clustered routes.
 """
 
-from functools import partial
 import math
 
 import numpy as np
@@ -54,16 +53,20 @@ class DenseOps:
             mmat.flat[::self.n + 1] += reg * np.trace(mmat) / self.n
         # LAPACK directly: numpy.linalg.solve costs several times more at this size
         chol, info = dpotrf(mmat, lower=0, clean=0, overwrite_a=1)
-        if info != 0:
-            raise np.linalg.LinAlgError('normal matrix not positive definite')
-        return partial(_cholesky_solve, chol)
+        return _solver(dpotrs, chol, info)
 
 
-def _cholesky_solve(chol, vec):
-    out, info = dpotrs(chol, vec, lower=0)
+def _solver(routine, chol, info):
+    """Return ``vec -> routine(chol, vec)`` for a Cholesky factor (LAPACK ``info`` checked)."""
     if info != 0:
-        raise np.linalg.LinAlgError(f'dpotrs failed ({info})')
-    return out
+        raise np.linalg.LinAlgError('normal matrix not positive definite')
+
+    def solve(vec):
+        out, status = routine(chol, vec, lower=0)
+        if status != 0:
+            raise np.linalg.LinAlgError(f'{routine.__name__} failed ({status})')
+        return out
+    return solve
 
 
 class SparseOps:
@@ -142,16 +145,7 @@ class BandedOps:
         if reg:
             band[self.HALF] += reg * band[self.HALF].mean()
         chol, info = dpbtrf(band, lower=0, overwrite_ab=1)
-        if info != 0:
-            raise np.linalg.LinAlgError('normal matrix not positive definite')
-        return partial(_banded_solve, chol)
-
-
-def _banded_solve(chol, vec):
-    out, info = dpbtrs(chol, vec, lower=0)
-    if info != 0:
-        raise np.linalg.LinAlgError(f'dpbtrs failed ({info})')
-    return out
+        return _solver(dpbtrs, chol, info)
 
 
 _BAND_CACHE = {}
