@@ -172,6 +172,21 @@ def normalise_quaternion(quat):
     return arr / norm, ''
 
 
+def check_goal(frame_id, position, orientation_xyzw=None):
+    """
+    Validate a goal: its frame, a finite position and (if given) a near-unit quaternion.
+
+    :return: (position array, unit quaternion array or None, error message or '')
+    """
+    if frame_id != BASE_FRAME:
+        return None, None, f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}'
+    pos, err = _vector(position, 3, 'position')
+    if err or orientation_xyzw is None:
+        return pos, None, err
+    quat, err = normalise_quaternion(orientation_xyzw)
+    return pos, quat, err
+
+
 class IKSolver:
     """Pose goals to cable rest lengths for one robot model (keeps a warm QP)."""
 
@@ -234,13 +249,7 @@ class IKSolver:
         :return: :class:`IKResult`
         """
         start = time.perf_counter()
-        if frame_id != BASE_FRAME:
-            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
-                                 position, orientation_xyzw, start)
-        pos, err = _vector(position, 3, 'position')
-        if err:
-            return self._invalid(err, position, orientation_xyzw, start)
-        quat, err = normalise_quaternion(orientation_xyzw)
+        pos, quat, err = check_goal(frame_id, position, orientation_xyzw)
         if err:
             return self._invalid(err, position, orientation_xyzw, start)
         fit = kinematics.fit_pose(self.model, pos, quat)
@@ -253,10 +262,7 @@ class IKSolver:
         :return: :class:`IKResult` whose goal orientation is the one found
         """
         start = time.perf_counter()
-        if frame_id != BASE_FRAME:
-            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
-                                 position, None, start)
-        pos, err = _vector(position, 3, 'position')
+        pos, _, err = check_goal(frame_id, position)
         if err:
             return self._invalid(err, position, None, start)
         fit = kinematics.fit_position(self.model, pos)

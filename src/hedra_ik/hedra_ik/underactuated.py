@@ -50,7 +50,7 @@ import numpy as np
 from hedra_ik import kinematics
 from hedra_ik.forward_statics import (ForwardStatics, ForwardStaticsError, log_so3, skew,
                                       solution_rest_lengths)
-from hedra_ik.solver import _vector, BASE_FRAME, IKResult, IKSolver, normalise_quaternion
+from hedra_ik.solver import _vector, BASE_FRAME, check_goal, IKResult, IKSolver
 from hedra_ik.statics import StaticsResult
 
 POSITION = 'position'
@@ -599,13 +599,7 @@ class UnderactuatedIK:
             and ``extra['twist_error']`` in rad)
         """
         start = time.perf_counter()
-        if frame_id != BASE_FRAME:
-            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
-                                 position, orientation_xyzw, start)
-        pos, err = _vector(position, 3, 'position')
-        if err:
-            return self._invalid(err, position, orientation_xyzw, start)
-        quat, err = normalise_quaternion(orientation_xyzw)
+        pos, quat, err = check_goal(frame_id, position, orientation_xyzw)
         if err:
             return self._invalid(err, position, orientation_xyzw, start)
         if mode == POSITION:
@@ -615,10 +609,7 @@ class UnderactuatedIK:
     def solve_position(self, position, frame_id=BASE_FRAME):
         """Solve for an end-effector position goal (orientation free)."""
         start = time.perf_counter()
-        if frame_id != BASE_FRAME:
-            return self._invalid(f'goal frame_id {frame_id!r} is not {BASE_FRAME!r}',
-                                 position, None, start)
-        pos, err = _vector(position, 3, 'position')
+        pos, _, err = check_goal(frame_id, position)
         if err:
             return self._invalid(err, position, None, start)
         return self._solve(pos, None, POSITION, start)
