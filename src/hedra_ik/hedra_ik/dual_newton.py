@@ -236,6 +236,17 @@ def _shifts(free, n_rows, reg):
     return (reg, 1e4 * reg)
 
 
+def _factor_and_solve(ops, weights, shifts, rhs):
+    """Factor the Newton matrix with the first shift that works; return (solve, x) or Nones."""
+    for shift in shifts:
+        try:
+            solve = ops.factor(weights, shift)
+            return solve, solve(rhs)
+        except (np.linalg.LinAlgError, RuntimeError, ValueError):
+            continue
+    return None, None
+
+
 def _state(q_free, lower, upper):
     """Return each cable's piece: 0 strictly inside its bounds, 1 at lower, 2 at upper."""
     state = (q_free <= lower).view(np.int8)
@@ -291,15 +302,8 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         solve_state = low.view(np.int8) + 2 * up.view(np.int8)
         q_fixed = np.where(low, lower, np.where(up, upper, 0.0))
         rhs = b_eq - ops.matvec(q_fixed)
-        lam = None
         free = solve_state == 0
-        for shift in _shifts(free, ops.n, reg):
-            try:
-                solve = ops.factor(free * hinv, shift)
-                lam = solve(rhs)
-                break
-            except (np.linalg.LinAlgError, RuntimeError, ValueError):
-                solve = None
+        solve, lam = _factor_and_solve(ops, free * hinv, _shifts(free, ops.n, reg), rhs)
         if lam is None:
             return None
     g = ops.rmatvec(lam)
@@ -314,24 +318,19 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         if not math.isfinite(err):
             return None
         step = None
-        free = None
-        for shift in (0.0, reg, 1e4 * reg):
-            try:
-                if solve is None or not np.array_equal(state, solve_state):
-                    if free is None:
-                        free = state == 0
-                        if not free.any():
-                            return None
-                        shifts = _shifts(free, ops.n, reg)
-                    if shift not in shifts:
-                        continue
-                    solve, solve_state = ops.factor(free * hinv, shift), state
+        if solve is not None and np.array_equal(state, solve_state):
+            try:  # the same piece: reuse its factorisation
                 step = solve(res)
-                break
             except (np.linalg.LinAlgError, RuntimeError, ValueError):
-                solve = None
+                step = None
         if step is None:
-            return None
+            free = state == 0
+            if not free.any():
+                return None
+            solve, step = _factor_and_solve(ops, free * hinv, _shifts(free, ops.n, reg), res)
+            solve_state = state
+            if step is None:
+                return None
         s_dir = ops.rmatvec(step)
         g_new = g + s_dir
         q_new = g_new * hinv
