@@ -50,7 +50,8 @@ class DenseOps:
         """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
         mmat = (self.amat * weights) @ self.amat.T
         if reg:
-            mmat.flat[::self.n + 1] += reg * np.trace(mmat) / self.n
+            diag = mmat.reshape(-1)[::self.n + 1]  # a view (ndarray.flat is slow)
+            diag += reg * diag.mean()
         # LAPACK directly: numpy.linalg.solve costs several times more at this size
         chol, info = dpotrf(mmat, lower=0, clean=0, overwrite_a=1)
         return _solver(dpotrs, chol, info)
@@ -177,44 +178,44 @@ class DualResult:
         self.low, self.up = low, up  # cables at their lower / upper bound
 
 
-def _line_maximum(a, c, s, lower, upper, slope0):
+def _line_maximum(a, c, s, lower, upper, slope0, clipped=None):
     """
     Return the exact maximiser ``t >= 0`` of the dual along a direction, or None (unbounded).
 
     Along ``lam + t d`` the cables' unclipped force densities are ``a + t c`` and the
     directional derivative is ``phi'(t) = d^T b - s^T clip(a + t c, lower, upper)`` with
-    ``s = A^T d``: piecewise linear and non-increasing. Its slope changes where a cable
-    enters or leaves its bounds; walk the sorted events to its root.
+    ``s = A^T d``: piecewise linear and non-increasing, with kinks only where a cable
+    crosses one of its (finite) bounds. ``phi'`` is evaluated directly: at the first such
+    event (a singular piece's step ends before it), else at every later one. The root lies
+    between the first evaluation point with ``phi' <= 0`` and the one before it, where
+    ``phi'`` is linear. ``clipped`` is ``clip(a, lower, upper)`` if the caller has it.
     """
-    moving = c != 0.0
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t_lo = np.where(moving, (lower - a) / c, np.inf)
-        t_up = np.where(moving, (upper - a) / c, np.inf)
-    t_in = np.maximum(np.minimum(t_lo, t_up), 0.0)
-    t_out = np.maximum(t_lo, t_up)
-    sc = s * c
-    inside = moving & (t_out > t_in)
-    t_in, t_out, sc = t_in[inside], t_out[inside], sc[inside]
-    times = np.concatenate((t_in, t_out))
-    delta = np.concatenate((-sc, sc))  # slope change of phi' at each event
-    order = np.argsort(times, kind='stable')
-    times, delta = times[order], delta[order]
-    keep = times < np.inf
-    times, delta = times[keep], delta[keep]
+    # A cable the line does not move (c = 0) gets c = 1 instead: at worst an extra
+    # evaluation point, which is harmless since phi' is evaluated, not extrapolated.
+    c_safe = c + (c == 0.0)
+    times = np.concatenate(((lower - a) / c_safe, (upper - a) / c_safe))
+    times = times[times > 0.0]
     if not len(times):
+        return None  # phi' stays at slope0 > 0: the dual grows without bound
+    if clipped is None:
+        clipped = np.minimum(np.maximum(a, lower), upper)
+    d_b = slope0 + s @ clipped
+    t1 = times.min()
+    v1 = d_b - s @ np.minimum(np.maximum(a + t1 * c, lower), upper)
+    if v1 <= 0.0:
+        return _root(0.0, slope0, t1, v1)
+    later = np.sort(times[times > t1])
+    if not len(later):
+        return None  # after the last event every moving cable is clamped: phi' > 0
+    values = d_b - np.minimum(np.maximum(a + later[:, None] * c, lower), upper) @ s
+    past = values <= 0.0
+    if not past.any():
         return None
-    # No cable is free before the first event (those free at t = 0 have their event at 0),
-    # so phi' = slope0 > 0 there; values[k] = phi'(times[k]).
-    slopes = np.cumsum(delta)  # slope of phi' after each event
-    widths = np.diff(times)
-    values = slope0 + np.concatenate(([0.0], np.cumsum(slopes[:-1] * widths)))
-    below = np.flatnonzero(values <= 0.0)
-    if len(below):
-        k = below[0]
-        return _root(times[k - 1], values[k - 1], times[k], values[k])
-    # After the last event every moving cable is clamped again (both bounds are finite),
-    # so phi' stays at values[-1] > 0: the dual grows without bound along the line.
-    return None
+    k = int(past.argmax())  # the first event with phi' <= 0
+    if k:
+        t1, v1 = later[k - 1], values[k - 1]
+    t = _root(t1, v1, later[k], values[k])
+    return t if math.isfinite(t) else None
 
 
 def _root(t0, v0, t1, v1):
@@ -222,18 +223,21 @@ def _root(t0, v0, t1, v1):
     return t0 + (t1 - t0) * v0 / (v0 - v1) if v0 != v1 else t0
 
 
-def _shifts(free, n_rows, reg):
-    """
-    Return the diagonal shifts to try for a Newton matrix with these cables free.
+def _singular(free, n_rows):
+    """Return True when fewer cables are free than the equations have rows."""
+    return int(free.sum()) < n_rows
 
-    Fewer free cables than rows make it singular: shift it (the ``reg`` note of
-    :func:`solve_dual`). Otherwise try it unshifted first, which is more accurate (the
+
+def _shifts(singular, reg):
+    """
+    Return the diagonal shifts to try for a Newton matrix.
+
+    A singular one (fewer free cables than rows) is shifted (the ``reg`` note of
+    :func:`solve_dual`). Otherwise it is tried unshifted first, which is more accurate (the
     shift's relative error times the condition number, ~1e4 here, shows in the residual);
     rounding can still defeat a tiny shift, hence the larger one last.
     """
-    if int(free.sum()) >= n_rows:
-        return (0.0, reg, 1e4 * reg)
-    return (reg, 1e4 * reg)
+    return (reg, 1e4 * reg) if singular else (0.0, reg, 1e4 * reg)
 
 
 def _factor_and_solve(ops, weights, shifts, rhs):
@@ -268,7 +272,7 @@ def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper):
     lifts those cables off the bound is then one step away instead of one line search per
     cable.
     """
-    if solve_state is not None and not np.array_equal(state, solve_state):
+    if solve_state is not None and state.tobytes() != solve_state.tobytes():
         moved = state != solve_state
         gap = np.minimum(np.abs(q_free - lower), np.abs(q_free - upper))[moved]
         if np.all(gap <= 1e-9 * (1.0 + np.maximum(np.abs(lower), np.abs(upper))[moved])):
@@ -292,18 +296,22 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     active bounds than the equations have rows (common here: many cables at ``q_min``) the
     Newton matrix is singular; the shifted direction then mostly frees the next cable, as
     an active-set step would, and once the active set is right the full step is exact.
+    Bounds must be finite.
 
     :param tol: accept when ``max |A q - b| <= tol`` (N)
     """
     hinv = 1.0 / h_diag
-    solve, solve_state = None, None  # the factorisation and the piece it belongs to
+    solve, solve_key = None, None  # the factorisation and the piece it belongs to
+    solve_state = None
+    singular = False
     if piece is not None:
         low, up = piece
         solve_state = low.view(np.int8) + 2 * up.view(np.int8)
-        q_fixed = np.where(low, lower, np.where(up, upper, 0.0))
-        rhs = b_eq - ops.matvec(q_fixed)
+        solve_key = solve_state.tobytes()
+        rhs = b_eq - ops.matvec(lower * low + upper * up)
         free = solve_state == 0
-        solve, lam = _factor_and_solve(ops, free * hinv, _shifts(free, ops.n, reg), rhs)
+        singular = _singular(free, ops.n)
+        solve, lam = _factor_and_solve(ops, free * hinv, _shifts(singular, reg), rhs)
         if lam is None:
             return None
     g = ops.rmatvec(lam)
@@ -318,17 +326,19 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         if not math.isfinite(err):
             return None
         step = None
-        if solve is not None and np.array_equal(state, solve_state):
+        key = state.tobytes()
+        if solve is not None and key == solve_key:
             try:  # the same piece: reuse its factorisation
                 step = solve(res)
             except (np.linalg.LinAlgError, RuntimeError, ValueError):
                 step = None
         if step is None:
             free = state == 0
+            singular = _singular(free, ops.n)
             if not free.any():
                 return None
-            solve, step = _factor_and_solve(ops, free * hinv, _shifts(free, ops.n, reg), res)
-            solve_state = state
+            solve, step = _factor_and_solve(ops, free * hinv, _shifts(singular, reg), res)
+            solve_state, solve_key = state, key
             if step is None:
                 return None
         s_dir = ops.rmatvec(step)
@@ -338,18 +348,22 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         # Same piece at t = 1 as at t = 0 (each cable's state unchanged; along a line a
         # cable cannot leave a state and come back): the dual is quadratic there and the
         # full Newton step is its maximum. A full step onto another piece is taken when it
-        # raises the dual enough (Armijo): several bounds may change at once. Otherwise go
-        # to the exact maximum on the line.
+        # raises the dual enough (Armijo): several bounds may change at once. A singular
+        # piece's shifted step is far too long for that: it goes to the exact maximum on
+        # the line at once, as does a full step that fails the test.
         q_t = None
-        if not np.array_equal(state_new, state):
+        if state_new.tobytes() != key:
             slope = float(res @ step)
-            if not np.isfinite(slope) or slope <= 0.0:
+            if not math.isfinite(slope) or slope <= 0.0:
                 return None
-            q_t = np.minimum(np.maximum(q_new, lower), upper)
-            theta = _dual_value(lam, b_eq, h_diag, q, g)
-            theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
-            if not theta_t >= theta + 1e-4 * slope:
-                t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope)
+            full = False
+            if not singular:
+                q_t = np.minimum(np.maximum(q_new, lower), upper)
+                theta = _dual_value(lam, b_eq, h_diag, q, g)
+                theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
+                full = theta_t >= theta + 1e-4 * slope
+            if not full:
+                t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
                 if t is None or t <= 0.0:
                     return None  # unbounded dual: no taut equilibrium (proxsuite says why)
                 step = t * step

@@ -123,19 +123,39 @@ def decompose_joint(rot):
     return decompose_quat(matrix_to_quat(rot))
 
 
+def _is_matrix(rot):
+    """Tell a 3x3 rotation matrix (array or nested sequence) from a quaternion."""
+    if isinstance(rot, np.ndarray):
+        return rot.shape == (3, 3)
+    return len(rot) == 3
+
+
 def rotation_powers(quat, count):
     """Return ``[R^0, ..., R^(count-1)]`` (count, 3, 3) of a quaternion or a matrix."""
-    if np.shape(quat) == (3, 3):
+    if _is_matrix(quat):
         quat = matrix_to_quat(quat)
     (x, y, z), angle = quat_axis_angle(quat)
-    kmat = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    kk = np.array([[-y * y - z * z, x * y, x * z], [x * y, -x * x - z * z, y * z],
-                   [x * z, y * z, -x * x - y * y]])  # K @ K for a unit axis
+    # Rodrigues, R^k = I + sin(k a) K + (1 - cos(k a)) K^2, as one product for all k
+    basis = np.array([(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+                      (0.0, -z, y, z, 0.0, -x, -y, x, 0.0),
+                      (-y * y - z * z, x * y, x * z, x * y, -x * x - z * z, y * z,
+                       x * z, y * z, -x * x - y * y)])  # I, K, K @ K for a unit axis
     ang = _ARANGE[:count] * angle if count <= len(_ARANGE) else np.arange(count) * angle
-    out = np.multiply.outer(np.sin(ang), kmat)
-    out += np.multiply.outer(1.0 - np.cos(ang), kk)
-    out += _EYE
-    return out
+    coef = np.empty((count, 3))
+    coef[:, 0] = 1.0
+    np.sin(ang, out=coef[:, 1])
+    np.subtract(1.0, np.cos(ang), out=coef[:, 2])
+    return (coef @ basis).reshape(count, 3, 3)
+
+
+_CHAINS = {}
+
+
+def _chain(n):
+    """Return the (n, n - 1) matrix whose row k sums the first k joint steps."""
+    if n not in _CHAINS:
+        _CHAINS[n] = np.tril(np.ones((n, n - 1)), -1)
+    return _CHAINS[n]
 
 
 @dataclass
@@ -158,7 +178,7 @@ class Configuration:
         return matrix_to_quat(self.ee_rotation)
 
 
-def configuration(model, rot, contraction, powers=None):
+def configuration(model, rot, contraction, powers=None, steps=None):
     """
     Return the constant-curvature configuration with joint rotation ``rot`` and ``c``.
 
@@ -166,14 +186,15 @@ def configuration(model, rot, contraction, powers=None):
     :param rot: per-joint rotation R, as a 3x3 matrix or a quaternion ``[x, y, z, w]``
     :param contraction: axial shortening c as a fraction of rho h
     :param powers: optional precomputed :func:`rotation_powers` of ``rot``
+    :param steps: optional precomputed :func:`_chain_steps` of ``powers``
     """
-    quat = matrix_to_quat(rot) if np.shape(rot) == (3, 3) else tuple(rot)
+    quat = matrix_to_quat(rot) if _is_matrix(rot) else tuple(rot)
     n = model.n_bodies
     if powers is None:
         powers = rotation_powers(quat, n)
-    step = powers[:, :, 2] * (model.spacing * (1.0 - contraction))
-    positions = np.zeros((n, 3))
-    np.cumsum(step[:-1], axis=0, out=positions[1:])
+    if steps is None:
+        steps = _chain_steps(powers)
+    positions = steps * (model.spacing * (1.0 - contraction))
     rotations = powers @ model.twist_rotations
     ee_rot = powers[-1]
     ee_pos = positions[-1] + ee_rot[:, 2] * model.h
@@ -188,12 +209,22 @@ def shape_configuration(model, bend, direction, twist=0.0, contraction=0.0):
                          contraction)
 
 
+def _chain_steps(powers):
+    """Return each body's origin for unit spacing: the sum of the joint z axes below it."""
+    return _chain(len(powers)) @ powers[:-1, :, 2]
+
+
 def _position_terms(model, quat):
-    """Return (a, b, powers) with ee position = (1 - c) a + b for joint rotation ``quat``."""
+    """
+    Return (a, b, powers, steps) with ee position = (1 - c) a + b for joint rotation ``quat``.
+
+    ``steps`` are the body origins for unit spacing (:func:`_chain_steps`).
+    """
     powers = rotation_powers(quat, model.n_bodies)
-    a = powers[:-1, :, 2].sum(axis=0) * model.spacing
+    steps = _chain_steps(powers)
+    a = steps[-1] * model.spacing
     b = powers[-1][:, 2] * model.h
-    return a, b, powers
+    return a, b, powers, steps
 
 
 @dataclass
@@ -257,7 +288,9 @@ def snap_straight(model, quat):
 
 def _fit_contraction(model, a, b, goal):
     """Best (1 - c) for ``goal`` within the contraction limits; returns (c, reason)."""
-    u = float(a @ (goal - b)) / float(a @ a)
+    (ax, ay, az), (bx, by, bz) = a.tolist(), b.tolist()
+    gx, gy, gz = goal
+    u = (ax * (gx - bx) + ay * (gy - by) + az * (gz - bz)) / (ax * ax + ay * ay + az * az)
     c = 1.0 - u
     lo, hi = model.limits['min_contraction'], model.limits['max_contraction']
     if c < lo - 1e-12 or c > hi + 1e-12:
@@ -282,21 +315,20 @@ def fit_pose(model, position, goal):
     :return: :class:`PoseFit` (nearest reachable configuration when not reachable)
     """
     n_j = model.n_bodies - 1
-    qg = matrix_to_quat(goal) if np.shape(goal) == (3, 3) else tuple(float(v) for v in goal)
+    qg = matrix_to_quat(goal) if _is_matrix(goal) else tuple(float(v) for v in goal)
     axis, angle = quat_axis_angle(qg)
     half = 0.5 * angle / n_j
     sh = math.sin(half)
     quat = (axis[0] * sh, axis[1] * sh, axis[2] * sh, math.cos(half))
     quat, reasons = _limit_quat(model, quat)
     quat = snap_straight(model, quat)
-    a, b, powers = _position_terms(model, quat)
-    position = np.asarray(position, dtype=float)
+    a, b, powers, steps = _position_terms(model, quat)
+    position = [float(v) for v in position]
     c, reason = _fit_contraction(model, a, b, position)
     if reason:
         reasons.append(reason)
-    config = configuration(model, quat, c, powers)
-    diff = config.ee_position - position
-    pos_err = math.sqrt(float(diff @ diff))
+    config = configuration(model, quat, c, powers, steps)
+    pos_err = math.dist(config.ee_position.tolist(), position)
     axis_j, angle_j = quat_axis_angle(quat)
     she = math.sin(0.5 * angle_j * n_j)
     q_ee = (axis_j[0] * she, axis_j[1] * she, axis_j[2] * she, math.cos(0.5 * angle_j * n_j))
@@ -353,14 +385,14 @@ def fit_position(model, position):
     best = None
     for alpha in candidates:
         rot = joint_quat(alpha * n_j, direction, 0.0, n_j)
-        a, b, _ = _position_terms(model, rot)
+        a, b = _position_terms(model, rot)[:2]
         c, reason = _fit_contraction(model, a, b, np.asarray(position, dtype=float))
         err = float(np.linalg.norm((1.0 - c) * a + b - position))
         if best is None or err < best[0] - 1e-15:
             best = (err, rot, c, reason)
     err, rot, c, reason = best
     rot = snap_straight(model, rot)
-    a, b, _ = _position_terms(model, rot)
+    a, b = _position_terms(model, rot)[:2]
     c, reason = _fit_contraction(model, a, b, np.asarray(position, dtype=float))
     config = configuration(model, rot, c)
     err = float(np.linalg.norm(config.ee_position - position))

@@ -143,6 +143,8 @@ def _json_list(values):
 
 def _vector(values, size, what):
     """Return (array, error message)."""
+    if isinstance(values, np.ndarray) and values.shape == (size,):
+        values = values.tolist()
     if isinstance(values, (list, tuple)) and len(values) == size:
         try:  # the common case, without numpy's per-call overhead
             floats = [float(v) for v in values]

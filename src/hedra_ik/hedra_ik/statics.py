@@ -37,13 +37,13 @@ class QPProblem:
     """
     The inverse-statics QP of one configuration.
 
-    The equality matrix is kept as its column blocks per cable (``va``: on the rows of the
-    cable's lower body, ``vb``: on those of its upper body); ``a_eq`` (dense: equilibrium
-    rows, then equal-tension rows) and ``a_sparse`` (CSC, large models only, else None) are
-    built from them on first use.
+    The equality matrix is kept as its column blocks per cable, ``blocks`` (2m, 6): rows
+    ``:m`` (``va``) on the rows of each cable's lower body, rows ``m:`` (``vb``) on those of
+    its upper body; ``a_eq`` (dense: equilibrium rows, then equal-tension rows) and
+    ``a_sparse`` (CSC, large models only, else None) are built from them on first use.
     """
 
-    def __init__(self, h_diag, b_eq, lower, upper, lengths, nodes, n_equilibrium, va, vb,
+    def __init__(self, h_diag, b_eq, lower, upper, lengths, nodes, n_equilibrium, blocks,
                  builder, sparse_model=False):
         """Store the problem data; ``builder(prob, sparse)`` assembles the matrices."""
         self.h_diag = h_diag  # diag of the Hessian, l^2 / K
@@ -53,7 +53,9 @@ class QPProblem:
         self.lengths = lengths  # cable lengths, m
         self.nodes = nodes  # world node positions (4N, 3)
         self.n_equilibrium = n_equilibrium  # number of equilibrium rows
-        self.va, self.vb = va, vb  # (m, 6) column blocks of every cable
+        self.blocks = blocks
+        m = len(lengths)
+        self.va, self.vb = blocks[:m], blocks[m:]  # (m, 6) column blocks of every cable
         self._builder = builder
         self._a_eq = None
         self._a_sparse = False if sparse_model else None  # False: not built yet
@@ -146,6 +148,7 @@ class StaticsSolver:
         self.bar_local = bl
         self.bar_pinv = np.linalg.pinv(bl)
         self._bar_rest = (np.eye(12) - bl @ self.bar_pinv).T  # local -> local - bl bar_q
+        self._bar_split = np.concatenate((self.bar_pinv.T, self._bar_rest), axis=1)
         self.act_first = np.array([a.route_index[0] for a in model.actuators], dtype=int)
         self.act_k = np.array([a.stiffness for a in model.actuators])
         self._one_cable_each = all(len(a.route_index) == 1 for a in model.actuators)
@@ -166,8 +169,12 @@ class StaticsSolver:
         prow = self.n_eq_bodies + np.arange(len(self.pairs))
         self._idx_pairs0 = prow * self.m + self.pairs[:, 0]
         self._idx_pairs1 = prow * self.m + self.pairs[:, 1]
-        flat_all = np.concatenate([self._idx_a, self._idx_b, self._idx_pairs0,
-                                   self._idx_pairs1])
+        self._idx_ab = np.concatenate([self._idx_a, self._idx_b])
+        # where those entries sit in the flattened (2m, 6) column blocks of a QPProblem
+        self._block_take = np.concatenate([
+            (6 * cols[self._sel][:, None] + six).ravel(),
+            (6 * (self.m + cols)[:, None] + six).ravel()])
+        flat_all = np.concatenate([self._idx_ab, self._idx_pairs0, self._idx_pairs1])
         self._coo = (flat_all // self.m, flat_all % self.m)
         self.sparse = self.n_eq > 96  # large models: sparse equality matrix and LU
         # dual Newton's linear algebra: dense when small, banded along the body chain
@@ -186,7 +193,7 @@ class StaticsSolver:
         self._b_const = np.zeros(self.n_eq)
         self._b_const[:self.n_eq_bodies].reshape(n - 1, 6)[:, :3] = loads.sum(axis=1)
         self._b_moment_rows = (6 * np.arange(n - 1)[:, None] + 3 + np.arange(3)).ravel()
-        self._mass_local = self._node_mass @ model.nodes_local  # (N-1, 3)
+        self._mass_local_col = (self._node_mass @ model.nodes_local)[:, :, None]  # (N-1, 3, 1)
         gx, gy, gz = model.gravity * self.moment_scale
         self._gravity_cross = np.array([[0.0, -gz, gy], [gz, 0.0, -gx], [-gy, gx, 0.0]])
         self._iab = np.concatenate((self.ia, self.ib))
@@ -203,29 +210,23 @@ class StaticsSolver:
     def problem(self, config):
         """Return the :class:`QPProblem` of a configuration (body poses)."""
         model = self.model
-        m = self.m
         rot = config.rotations
         # node offsets from their body's origin, then world positions
         offs = np.matmul(model.nodes_local, rot.transpose(0, 2, 1))
         nodes = (offs + config.positions[:, None, :]).reshape(-1, 3)
-        offs = offs.reshape(-1, 3)
         d = nodes[self.ia] - nodes[self.ib]
         lengths = np.sqrt(np.einsum('ij,ij->i', d, d))
-        # moments (scaled by 1/h) of the unit force densities about the body origins
-        r = offs[self._iab]
-        dd = np.concatenate((d, d))
+        # every cable's column: (d, r x d / h) on its lower body's rows and the same with
+        # -d on its upper body's, r being the node's offset from the body origin
+        dd = np.concatenate((d, -d))
+        r = offs.reshape(-1, 3)[self._iab]
         # r x d through the Levi-Civita symbol: fewer numpy calls than by components
         mom = (r[:, :, None] * dd[:, None, :]).reshape(-1, 9) @ self._levi_civita
-        va = np.empty((m, 6))
-        va[:, :3] = d
-        va[:, 3:] = mom[:m]
-        vb = np.empty((m, 6))
-        np.negative(d, out=vb[:, :3])
-        np.negative(mom[m:], out=vb[:, 3:])
+        blocks = np.concatenate((dd, mom), axis=1)
         # load moments: sum_n m_n (x_n - o) x g = (R c) x g with c the body's local
         # mass-weighted node sum, and a x g = a . [g]x (row form)
         b_eq = self._b_const.copy()
-        b_eq[self._b_moment_rows] = (np.einsum('kij,kj->ki', rot[1:], self._mass_local)
+        b_eq[self._b_moment_rows] = (np.matmul(rot[1:], self._mass_local_col).reshape(-1, 3)
                                      @ self._gravity_cross).ravel()
         k = model.stiffness
         upper = self._upper_const if self._upper_const is not None \
@@ -233,26 +234,24 @@ class StaticsSolver:
         if model.max_tension > 0:
             upper = np.minimum(upper, model.max_tension / lengths)
         return QPProblem(lengths * lengths / k, b_eq, self._lower, upper, lengths, nodes,
-                         self.n_eq_bodies, va, vb, self._assemble, self.sparse)
+                         self.n_eq_bodies, blocks, self._assemble, self.sparse)
 
     def _assemble(self, prob, sparse_form):
         """Return the dense equality matrix, or the CSC one (None for a dense model)."""
-        m = self.m
-        values_a = prob.va[self._sel].ravel()
-        values_b = prob.vb.ravel()
+        values = prob.blocks.reshape(-1)[self._block_take]
         lengths = prob.lengths
         if sparse_form:
-            parts = [values_a, values_b]
+            parts = [values]
             if len(self.pairs):
                 parts += [lengths[self.pairs[:, 0]], -lengths[self.pairs[:, 1]]]
-            return sparse.csc_matrix((np.concatenate(parts), self._coo), shape=(self.n_eq, m))
-        flat = np.zeros(self.n_eq * m)
-        flat[self._idx_a] = values_a
-        flat[self._idx_b] = values_b
+            return sparse.csc_matrix((np.concatenate(parts), self._coo),
+                                     shape=(self.n_eq, self.m))
+        flat = np.zeros(self.n_eq * self.m)
+        flat[self._idx_ab] = values
         if len(self.pairs):
             flat[self._idx_pairs0] = lengths[self.pairs[:, 0]]
             flat[self._idx_pairs1] = -lengths[self.pairs[:, 1]]
-        return flat.reshape(self.n_eq, m)
+        return flat.reshape(self.n_eq, self.m)
 
     def node_residual(self, config, q, nodes=None, directions=None):
         """
@@ -270,8 +269,9 @@ class StaticsSolver:
         total = (force + model.node_loads).reshape(model.n_bodies, 4, 3)[1:]
         rot = config.rotations[1:]
         local = np.matmul(total, rot).reshape(-1, 12)  # each body's node loads, body frame
-        bar_q = local @ self.bar_pinv.T
-        rest = (local @ self._bar_rest).reshape(-1, 4, 3)  # what the bars cannot balance
+        split = local @ self._bar_split
+        bar_q = split[:, :6]
+        rest = split[:, 6:].reshape(-1, 4, 3)  # what the bars cannot balance
         world = np.matmul(rest, rot.transpose(0, 2, 1))
         return float(np.abs(world).max()), bar_q
 
@@ -497,8 +497,9 @@ class StaticsSolver:
         :return: :class:`StaticsResult`
         """
         prob = self.problem(config)
-        bad = np.nonzero(prob.lower > prob.upper)[0]
-        if len(bad):
+        over = prob.lower > prob.upper
+        if over.any():
+            bad = np.nonzero(over)[0]
             name = self.model.cable_names[bad[0]]
             return StaticsResult(False, 'INFEASIBLE',
                                  f'cable {name}: q_min {prob.lower[bad[0]]:g} N/m is above its '
