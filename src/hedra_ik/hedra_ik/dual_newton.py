@@ -9,8 +9,11 @@ left: the dual function ``theta(lam)`` is concave and piecewise quadratic with g
 ``b - A q(lam)``. Newton steps use its generalised Hessian ``A_F H_F^-1 A_F^T`` (F: cables
 strictly inside their bounds); once F is right a full step is exact, so a warm start from
 the previous goal's multipliers typically needs one or two factorisations. An Armijo line
-search on ``theta`` keeps it globally convergent. No convergence (e.g. no taut equilibrium:
-the dual is then unbounded) returns None and the caller falls back to proxsuite.
+search on ``theta`` keeps it globally convergent. When the start is a square piece (as many
+free cables as equations, the usual solution here) and only free cables leave their
+bounds, dual simplex pivots swap one cable at a time for one factorisation each. No
+convergence (e.g. no taut equilibrium: the dual is then unbounded) returns None and the
+caller falls back to proxsuite.
 
 Three interchangeable linear-algebra backends share one interface (``matvec``, ``rmatvec``,
 ``factor(weights, reg)`` returning a solve function that raises on a singular matrix):
@@ -280,8 +283,34 @@ def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper):
     return DualResult(q, lam, iterations, err, state == 1, state == 2)
 
 
+def _piece_solution(ops, state, hinv, b_eq, lower, upper, reg):
+    """
+    Return (singular, solve, lam): the multipliers solving the equations of a piece.
+
+    ``(A_F H_F^-1 A_F^T) lam = b - A q_fixed`` with the cables of ``state`` 1 / 2 at their
+    lower / upper bound; one Newton step from anywhere on that piece lands there.
+    """
+    low, up = state == 1, state == 2
+    rhs = b_eq - ops.matvec(lower * low + upper * up)
+    free = state == 0
+    singular = _singular(free, ops.n)
+    solve, lam = _factor_and_solve(ops, free * hinv, _shifts(singular, reg), rhs)
+    return singular, solve, lam
+
+
+def _evaluate(ops, lam, hinv, b_eq, lower, upper, g=None):
+    """Return ``(g, q_free, state, q, res, err)`` at multipliers ``lam`` (``g = A^T lam``)."""
+    if g is None:
+        g = ops.rmatvec(lam)
+    q_free = g * hinv
+    state = _state(q_free, lower, upper)
+    q = np.minimum(np.maximum(q_free, lower), upper)
+    res = b_eq - ops.matvec(q)
+    return g, q_free, state, q, res, float(np.abs(res).max())
+
+
 def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-14,
-               piece=None):
+               piece=None, max_pivots=8):
     """
     Solve the box-bounded QP from multipliers ``lam``; return a :class:`DualResult` or None.
 
@@ -296,9 +325,11 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     active bounds than the equations have rows (common here: many cables at ``q_min``) the
     Newton matrix is singular; the shifted direction then mostly frees the next cable, as
     an active-set step would, and once the active set is right the full step is exact.
-    Bounds must be finite.
+    Before those steps, a start on a square piece is pivoted as in the dual simplex method
+    (at most ``max_pivots`` times; see the comment in the code). Bounds must be finite.
 
     :param tol: accept when ``max |A q - b| <= tol`` (N)
+    :return: the result; its ``iterations`` count pivots and Newton steps
     """
     hinv = 1.0 / h_diag
     solve, solve_key = None, None  # the factorisation and the piece it belongs to
@@ -308,21 +339,55 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         low, up = piece
         solve_state = low.view(np.int8) + 2 * up.view(np.int8)
         solve_key = solve_state.tobytes()
-        rhs = b_eq - ops.matvec(lower * low + upper * up)
-        free = solve_state == 0
-        singular = _singular(free, ops.n)
-        solve, lam = _factor_and_solve(ops, free * hinv, _shifts(singular, reg), rhs)
+        singular, solve, lam = _piece_solution(ops, solve_state, hinv, b_eq, lower, upper, reg)
         if lam is None:
             return None
-    g = ops.rmatvec(lam)
-    q_free = g * hinv
-    state = _state(q_free, lower, upper)
-    q = np.minimum(np.maximum(q_free, lower), upper)
-    res = b_eq - ops.matvec(q)
-    err = float(np.abs(res).max())
+    g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper)
+    # Pivots from a square piece (as many free cables as rows, the usual case here), as
+    # in the dual simplex method: while the piece's solution only puts free cables beyond
+    # their bounds, move along the direction that changes the worst one alone (from the
+    # factorisation at hand) to the exact maximum, where a bound cable takes its place;
+    # then solve the new square piece. Anything else goes to the Newton steps below.
+    pivots = 0
+    for pivots in range(max_pivots if piece is not None else 0):
+        if err <= tol or singular or int((solve_state == 0).sum()) != ops.n:
+            break
+        moved = state != solve_state
+        if not moved.any() or (moved & (state == 0)).any():
+            break  # refinement, or a bound cable to free: Newton steps
+        beyond = np.maximum(lower - q_free, q_free - upper) * moved
+        i = int(beyond.argmax())
+        unit = np.zeros(len(h_diag))
+        unit[i] = 1.0
+        step = solve(ops.matvec(unit))  # A_F^-T e_i up to scale: moves cable i alone
+        if state[i] == 1:
+            step = -step
+        s_dir = ops.rmatvec(step)
+        slope = float(res @ step)
+        if not slope > 0.0:
+            break
+        t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
+        if t is None or t <= 0.0:
+            return None  # unbounded dual: no taut equilibrium (proxsuite says why)
+        lam = lam + t * step
+        g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper,
+                                                  g + t * s_dir)
+        basis = solve_state.copy()
+        basis[i] = state[i]
+        basis[(basis != 0) & (state == 0)] = 0  # the cables the step freed
+        key = basis.tobytes()
+        singular_b, solve_b, lam_b = _piece_solution(ops, basis, hinv, b_eq, lower, upper,
+                                                     reg)
+        if lam_b is None or singular_b:
+            break
+        singular, solve, solve_state, solve_key, lam = False, solve_b, basis, key, lam_b
+        g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper)
+    else:
+        pivots = max_pivots if piece is not None else 0
     for it in range(max_iter):
         if err <= tol:
-            return _result(q, lam, it, err, state, solve_state, q_free, lower, upper)
+            return _result(q, lam, pivots + it, err, state, solve_state, q_free, lower,
+                           upper)
         if not math.isfinite(err):
             return None
         step = None
@@ -342,39 +407,42 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
             if step is None:
                 return None
         s_dir = ops.rmatvec(step)
-        g_new = g + s_dir
-        q_new = g_new * hinv
-        state_new = _state(q_new, lower, upper)
         # Same piece at t = 1 as at t = 0 (each cable's state unchanged; along a line a
         # cable cannot leave a state and come back): the dual is quadratic there and the
         # full Newton step is its maximum. A full step onto another piece is taken when it
-        # raises the dual enough (Armijo): several bounds may change at once. A singular
-        # piece's shifted step is far too long for that: it goes to the exact maximum on
-        # the line at once, as does a full step that fails the test.
+        # raises the dual enough (Armijo): several bounds may change at once. Otherwise,
+        # and always for a singular piece (its shifted step is far too long for a full
+        # step), go to the exact maximum on the line.
         q_t = None
-        if state_new.tobytes() != key:
+        if singular:
+            state_new = None
+        else:
+            g_new = g + s_dir
+            q_new = g_new * hinv
+            state_new = _state(q_new, lower, upper)
+            if state_new.tobytes() != key:
+                q_t = np.minimum(np.maximum(q_new, lower), upper)
+                slope = float(res @ step)
+                theta = _dual_value(lam, b_eq, h_diag, q, g)
+                theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
+                if not theta_t >= theta + 1e-4 * slope:
+                    state_new = q_t = None
+        if state_new is None:
             slope = float(res @ step)
             if not math.isfinite(slope) or slope <= 0.0:
                 return None
-            full = False
-            if not singular:
-                q_t = np.minimum(np.maximum(q_new, lower), upper)
-                theta = _dual_value(lam, b_eq, h_diag, q, g)
-                theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
-                full = theta_t >= theta + 1e-4 * slope
-            if not full:
-                t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
-                if t is None or t <= 0.0:
-                    return None  # unbounded dual: no taut equilibrium (proxsuite says why)
-                step = t * step
-                g_new = g + t * s_dir
-                q_new = g_new * hinv
-                state_new = _state(q_new, lower, upper)
-                q_t = None
+            t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
+            if t is None or t <= 0.0:
+                return None  # unbounded dual: no taut equilibrium (proxsuite says why)
+            step = t * step
+            g_new = g + t * s_dir
+            q_new = g_new * hinv
+            state_new = _state(q_new, lower, upper)
         lam, g, q_free, state = lam + step, g_new, q_new, state_new
         q = np.minimum(np.maximum(q_free, lower), upper) if q_t is None else q_t
         res = b_eq - ops.matvec(q)
         err = float(np.abs(res).max())
     if err <= tol:
-        return _result(q, lam, max_iter, err, state, solve_state, q_free, lower, upper)
+        return _result(q, lam, pivots + max_iter, err, state, solve_state, q_free, lower,
+                       upper)
     return None

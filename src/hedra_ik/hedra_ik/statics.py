@@ -129,8 +129,9 @@ class StaticsSolver:
         self.polish = polish
         n = model.n_bodies
         self.m = model.n_cables
-        self.ia = model.cable_nodes[:, 0]
-        self.ib = model.cable_nodes[:, 1]
+        # contiguous index arrays: row gathers by ``take`` are the cheapest numpy offers
+        self.ia = np.ascontiguousarray(model.cable_nodes[:, 0])
+        self.ib = np.ascontiguousarray(model.cable_nodes[:, 1])
         self.ka = self.ia // 4
         self.kb = self.ib // 4
         self.n_eq_bodies = 6 * (n - 1)
@@ -214,12 +215,12 @@ class StaticsSolver:
         # node offsets from their body's origin, then world positions
         offs = np.matmul(model.nodes_local, rot.transpose(0, 2, 1))
         nodes = (offs + config.positions[:, None, :]).reshape(-1, 3)
-        d = nodes[self.ia] - nodes[self.ib]
+        d = nodes.take(self.ia, axis=0) - nodes.take(self.ib, axis=0)
         lengths = np.sqrt(np.einsum('ij,ij->i', d, d))
         # every cable's column: (d, r x d / h) on its lower body's rows and the same with
         # -d on its upper body's, r being the node's offset from the body origin
         dd = np.concatenate((d, -d))
-        r = offs.reshape(-1, 3)[self._iab]
+        r = offs.reshape(-1, 3).take(self._iab, axis=0)
         # r x d through the Levi-Civita symbol: fewer numpy calls than by components
         mom = (r[:, :, None] * dd[:, None, :]).reshape(-1, 9) @ self._levi_civita
         blocks = np.concatenate((dd, mom), axis=1)

@@ -138,3 +138,53 @@ def test_degenerate_upright_keeps_a_regular_start_for_the_next_goal():
         assert res.statics.extra['method'] == 'dual-newton'
         if i >= 2:
             assert res.statics.iterations <= 1
+
+
+def _counting(ops):
+    """Count the Newton-matrix factorisations of an ops backend."""
+    ops.count = 0
+    factor = ops.factor
+
+    def counted(weights, reg):
+        ops.count += 1
+        return factor(weights, reg)
+    ops.factor = counted
+    return ops
+
+
+@pytest.mark.parametrize('n_bodies', [6, 12])
+def test_pivots_from_a_square_piece_match_newton_steps_with_fewer_factorisations(n_bodies):
+    """
+    Along a smooth stream, goals whose active set changes are pivoted (dual simplex).
+
+    The pivots give the same tensions as the Newton steps alone (``max_pivots=0``) and need
+    fewer factorisations over the stream; goals that change the active set do occur.
+    """
+    solver = IKSolver('paper_sim', {'n_bodies': n_bodies})
+    statics = solver.statics
+    tol = 0.1 * solver.model.tolerances['residual']
+    totals = {0: 0, 8: 0}
+    changed = 0
+    for i in range(240):
+        t = 2.0 * math.pi * i / 240
+        config = shape_configuration(solver.model, math.radians(35 + 25 * math.sin(3 * t)),
+                                     2.0 * t, math.radians(17) * math.cos(5 * t),
+                                     0.1 + 0.1 * math.sin(t))
+        piece = statics._piece
+        prob = statics.problem(config)
+        outs = {}
+        for pivots in totals:
+            ops = _counting(statics._dual_ops(prob))
+            outs[pivots] = dn.solve_dual(ops, prob.h_diag, prob.b_eq, prob.lower, prob.upper,
+                                         None, tol, max_iter=150, piece=piece,
+                                         max_pivots=pivots)
+            totals[pivots] += ops.count
+            assert outs[pivots] is not None
+        if piece is not None and not (np.array_equal(outs[8].low, piece[0])
+                                      and np.array_equal(outs[8].up, piece[1])):
+            changed += 1
+        tensions = [out.q * prob.lengths for out in outs.values()]
+        assert np.abs(tensions[0] - tensions[1]).max() <= 1e-9 * np.abs(tensions[0]).max()
+        assert solver.statics.solve(config).ok  # the stream's warm start moves on
+    assert changed >= 5
+    assert totals[8] < totals[0]
