@@ -137,6 +137,18 @@ def machine_info():
             'qpsolvers': qpsolvers.__version__}
 
 
+def numpy_call_cost():
+    """Return the median time (us) of one small numpy call: this VM's speed drifts ~2x."""
+    x, y = np.ones(45), np.ones(45)
+    samples = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        for _ in range(1000):
+            np.add(x, y)
+        samples.append((time.perf_counter() - t0) * 1e3)  # us per call
+    return float(np.median(samples))
+
+
 def subset(goals, count):
     """Return ``count`` evenly spaced goals."""
     if count >= len(goals):
@@ -156,6 +168,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     info = machine_info()
     info['load_start'] = info['load']
+    info['call_start'] = numpy_call_cost()
     budgets = {'proxsuite': {6: 1000, 12: 500, 24: 150, 48: 60},
                'qpsolvers': {6: 1000, 12: 200, 24: 60, 48: 30},
                'SLSQP': {6: 200, 12: 30, 24: 10, 48: 5}}
@@ -181,6 +194,7 @@ def main(argv=None):
               f'{np.median(entry["qpsolvers"][0]) * 1e3:.3f} ms; SLSQP p50 '
               f'{np.median(entry["SLSQP"][0]) * 1e3:.3f} ms', flush=True)
     info['load_end'] = ' '.join(f'{v:.2f}' for v in os.getloadavg())
+    info['call_end'] = numpy_call_cost()
     text = markdown(rows, info, ' '.join(['python bench/ik_bench.py'] + (argv or sys.argv[1:])))
     if args.markdown or not args.write_docs:
         print(text)
@@ -200,11 +214,15 @@ def markdown(rows, info, command):
              f'(1/5/15 min) {info["load_start"]} at the start and {info["load_end"]} at the '
              f'end (other engineers\' builds and tests share the cores). Python '
              f'{info["python"]}, numpy {info["numpy"]}, scipy {info["scipy"]}, proxsuite '
-             f'{info["proxsuite"]}, qpsolvers {info["qpsolvers"]}.', '',
+             f'{info["proxsuite"]}, qpsolvers {info["qpsolvers"]}. One small numpy call '
+             f'(`np.add` of two 45-vectors) took {info["call_start"]:.2f} us at the start and '
+             f'{info["call_end"]:.2f} us at the end: the solver makes about 90 such calls per '
+             'goal, and this figure drifts ~2x over hours on this VM.', '',
              'Per-goal latency of pose -> configuration -> QP -> rest lengths over a smooth '
              'goal trajectory (paper_sim geometry, n_bodies = N). `hedra_ik` is the solver as '
              'shipped: semismooth Newton on the dual of the QP (hedra_ik/dual_newton.py), '
-             'started from the previous goal\'s active bounds; when it does not converge, the '
+             'started from the previous goal\'s active bounds, with dual simplex pivots when '
+             'that start is a square piece; when it does not converge, the '
              'KKT-certified active-set repair and then the persistent warm-started proxsuite '
              'QP solve the goal (the paths column counts which one did). '
              '`proxsuite` is the same solver with both switched off (proxsuite on every '

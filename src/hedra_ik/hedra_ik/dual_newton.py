@@ -188,37 +188,59 @@ def _line_maximum(a, c, s, lower, upper, slope0, clipped=None):
     Along ``lam + t d`` the cables' unclipped force densities are ``a + t c`` and the
     directional derivative is ``phi'(t) = d^T b - s^T clip(a + t c, lower, upper)`` with
     ``s = A^T d``: piecewise linear and non-increasing, with kinks only where a cable
-    crosses one of its (finite) bounds. ``phi'`` is evaluated directly: at the first such
-    event (a singular piece's step ends before it), else at every later one. The root lies
-    between the first evaluation point with ``phi' <= 0`` and the one before it, where
-    ``phi'`` is linear. ``clipped`` is ``clip(a, lower, upper)`` if the caller has it.
+    crosses one of its (finite) bounds. A singular piece's step ends before the first such
+    event, so ``phi'`` is evaluated there first; otherwise :func:`_walk_events` finds the
+    root. ``clipped`` is ``clip(a, lower, upper)`` if the caller has it.
     """
-    # A cable the line does not move (c = 0) gets c = 1 instead: at worst an extra
-    # evaluation point, which is harmless since phi' is evaluated, not extrapolated.
-    c_safe = c + (c == 0.0)
-    times = np.concatenate(((lower - a) / c_safe, (upper - a) / c_safe))
-    times = times[times > 0.0]
+    moving = c != 0.0
+    c_safe = c + ~moving  # no division by zero; those cables' events are dropped
+    t_lo = (lower - a) / c_safe
+    t_up = (upper - a) / c_safe
+    times = np.concatenate((t_lo, t_up))
+    times = times[np.concatenate((moving, moving)) & (times > 0.0)]
     if not len(times):
         return None  # phi' stays at slope0 > 0: the dual grows without bound
     if clipped is None:
         clipped = np.minimum(np.maximum(a, lower), upper)
-    d_b = slope0 + s @ clipped
     t1 = times.min()
-    v1 = d_b - s @ np.minimum(np.maximum(a + t1 * c, lower), upper)
+    v1 = slope0 + s @ (clipped - np.minimum(np.maximum(a + t1 * c, lower), upper))
     if v1 <= 0.0:
         return _root(0.0, slope0, t1, v1)
-    later = np.sort(times[times > t1])
-    if not len(later):
-        return None  # after the last event every moving cable is clamped: phi' > 0
-    values = d_b - np.minimum(np.maximum(a + later[:, None] * c, lower), upper) @ s
-    past = values <= 0.0
-    if not past.any():
+    return _walk_events(moving, t_lo, t_up, s * c, slope0)
+
+
+def _walk_events(moving, t_lo, t_up, sc, slope0):
+    """
+    Return the root of ``phi'`` by walking its sorted events, or None (unbounded).
+
+    A moving cable is free on ``[t_in, t_out]`` (its entry and exit times, clipped at 0)
+    and adds ``-s_i c_i`` to the slope of ``phi'`` there; the root is found on the first
+    segment where the accumulated ``phi'`` drops to 0. O(E log E) for E events.
+    """
+    t_in = np.maximum(np.minimum(t_lo, t_up), 0.0)
+    t_out = np.maximum(t_lo, t_up)
+    inside = moving & (t_out > t_in)
+    t_in, t_out, sc = t_in[inside], t_out[inside], sc[inside]
+    times = np.concatenate((t_in, t_out))
+    delta = np.concatenate((-sc, sc))  # slope change of phi' at each event
+    order = np.argsort(times, kind='stable')
+    times, delta = times[order], delta[order]
+    keep = times < np.inf
+    times, delta = times[keep], delta[keep]
+    if not len(times):
         return None
-    k = int(past.argmax())  # the first event with phi' <= 0
-    if k:
-        t1, v1 = later[k - 1], values[k - 1]
-    t = _root(t1, v1, later[k], values[k])
-    return t if math.isfinite(t) else None
+    # No cable is free before the first event (those free at t = 0 have their event at 0),
+    # so phi' = slope0 > 0 there; values[k] = phi'(times[k]).
+    slopes = np.cumsum(delta)  # slope of phi' after each event
+    widths = np.diff(times)
+    values = slope0 + np.concatenate(([0.0], np.cumsum(slopes[:-1] * widths)))
+    below = np.flatnonzero(values <= 0.0)
+    if len(below):
+        k = below[0]
+        return _root(times[k - 1], values[k - 1], times[k], values[k])
+    # After the last event every moving cable is clamped again (both bounds are finite),
+    # so phi' stays at values[-1] > 0: the dual grows without bound along the line.
+    return None
 
 
 def _root(t0, v0, t1, v1):
@@ -425,7 +447,9 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
                 slope = float(res @ step)
                 theta = _dual_value(lam, b_eq, h_diag, q, g)
                 theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
-                if not theta_t >= theta + 1e-4 * slope:
+                # a full step onto a singular piece would be followed by one line search
+                # per cable it clamped: take the exact maximum on this line instead
+                if not theta_t >= theta + 1e-4 * slope or _singular(state_new == 0, ops.n):
                     state_new = q_t = None
         if state_new is None:
             slope = float(res @ step)
