@@ -141,17 +141,25 @@ def _json_list(values):
     return out
 
 
-def _vector(values, size, what):
-    """Return (array, error message)."""
+def _finite_floats(values, size):
+    """Return ``values`` as ``size`` finite Python floats, or None (then numpy says why)."""
     if isinstance(values, np.ndarray) and values.shape == (size,):
         values = values.tolist()
-    if isinstance(values, (list, tuple)) and len(values) == size:
-        try:  # the common case, without numpy's per-call overhead
-            floats = [float(v) for v in values]
-        except (TypeError, ValueError):
-            floats = None
-        if floats is not None and all(math.isfinite(v) for v in floats):
-            return np.array(floats), ''
+    if not isinstance(values, (list, tuple)) or len(values) != size:
+        return None
+    try:  # the common case, without numpy's per-call overhead
+        floats = [float(v) for v in values]
+    except (TypeError, ValueError):
+        return None
+    # NaN and inf survive a sum (a finite sum that overflows only takes the slow path)
+    return floats if math.isfinite(sum(floats)) else None
+
+
+def _vector(values, size, what):
+    """Return (array, error message)."""
+    floats = _finite_floats(values, size)
+    if floats is not None:
+        return np.array(floats), ''
     try:
         arr = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -165,13 +173,17 @@ def _vector(values, size, what):
 
 def normalise_quaternion(quat):
     """Return (unit quaternion, error message); within 1e-3 of unit norm is normalised."""
-    arr, err = _vector(quat, 4, 'orientation_xyzw')
-    if err:
-        return None, err
-    norm = math.sqrt(float(arr @ arr))
+    floats = _finite_floats(quat, 4)
+    if floats is None:
+        arr, err = _vector(quat, 4, 'orientation_xyzw')
+        if err:
+            return None, err
+        floats = arr.tolist()
+    x, y, z, w = floats
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
     if abs(norm - 1.0) > 1e-3:
         return None, f'quaternion norm {norm:.6g} is not within 1e-3 of 1'
-    return arr / norm, ''
+    return np.array([x / norm, y / norm, z / norm, w / norm]), ''
 
 
 def check_goal(frame_id, position, orientation_xyzw=None):

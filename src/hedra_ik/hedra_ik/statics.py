@@ -31,6 +31,7 @@ from hedra_ik.model import BAR_PAIRS
 
 _OUT = proxsuite.proxqp.QPSolverOutput
 _BIG = 1e12
+_ONES3 = np.ones(3)
 
 
 class QPProblem:
@@ -153,6 +154,8 @@ class StaticsSolver:
         self.act_first = np.array([a.route_index[0] for a in model.actuators], dtype=int)
         self.act_k = np.array([a.stiffness for a in model.actuators])
         self._one_cable_each = all(len(a.route_index) == 1 for a in model.actuators)
+        self._identity_actuators = self._one_cable_each and np.array_equal(
+            self.act_first, np.arange(self.m))
         self.route_matrix = np.zeros((len(model.actuators), self.m))
         for row, act in enumerate(model.actuators):
             self.route_matrix[row, list(act.route_index)] = 1.0
@@ -204,6 +207,10 @@ class StaticsSolver:
         self._levi_civita = eps.reshape(3, 9).T * self.moment_scale  # (r d^T) -> r x d / h
         self._upper_const = model.stiffness.copy() if model.l0_min <= 0 else None
         self._lower = np.full(self.m, model.q_min)
+        # constant bounds checked once: the upper bounds of every goal when consistent
+        self._consistent_upper = self._upper_const if (
+            self._upper_const is not None
+            and not (self._lower > self._upper_const).any()) else None
         self._qp = None
         self._warm = False
 
@@ -216,7 +223,7 @@ class StaticsSolver:
         offs = np.matmul(model.nodes_local, rot.transpose(0, 2, 1))
         nodes = (offs + config.positions[:, None, :]).reshape(-1, 3)
         d = nodes.take(self.ia, axis=0) - nodes.take(self.ib, axis=0)
-        lengths = np.sqrt(np.einsum('ij,ij->i', d, d))
+        lengths = np.sqrt((d * d) @ _ONES3)
         # every cable's column: (d, r x d / h) on its lower body's rows and the same with
         # -d on its upper body's, r being the node's offset from the body origin
         dd = np.concatenate((d, -d))
@@ -498,8 +505,8 @@ class StaticsSolver:
         :return: :class:`StaticsResult`
         """
         prob = self.problem(config)
-        over = prob.lower > prob.upper
-        if over.any():
+        over = None if prob.upper is self._consistent_upper else prob.lower > prob.upper
+        if over is not None and over.any():
             bad = np.nonzero(over)[0]
             name = self.model.cable_names[bad[0]]
             return StaticsResult(False, 'INFEASIBLE',
@@ -622,10 +629,12 @@ class StaticsSolver:
         lengths = prob.lengths
         tensions = q * lengths
         rest = lengths - tensions / model.stiffness
-        act_t = tensions[self.act_first]
-        if self._one_cable_each:
-            act_l0 = rest[self.act_first]
+        if self._identity_actuators:  # actuator i is cable i alone
+            act_t, act_l0 = tensions, rest
+        elif self._one_cable_each:
+            act_t, act_l0 = tensions[self.act_first], rest[self.act_first]
         else:
+            act_t = tensions[self.act_first]
             act_l0 = self.route_matrix @ lengths - act_t / self.act_k
         result = StaticsResult(True, 'OK', '', q, lengths, tensions, rest, act_t, act_l0,
                                bar_q, residual, iterations)
