@@ -178,7 +178,7 @@ class Configuration:
         return matrix_to_quat(self.ee_rotation)
 
 
-def configuration(model, rot, contraction, powers=None, steps=None):
+def configuration(model, rot, contraction, powers=None, steps=None, ee_position=None):
     """
     Return the constant-curvature configuration with joint rotation ``rot`` and ``c``.
 
@@ -187,6 +187,7 @@ def configuration(model, rot, contraction, powers=None, steps=None):
     :param contraction: axial shortening c as a fraction of rho h
     :param powers: optional precomputed :func:`rotation_powers` of ``rot``
     :param steps: optional precomputed :func:`_chain_steps` of ``powers``
+    :param ee_position: optional precomputed end-effector position (3 floats)
     """
     quat = matrix_to_quat(rot) if _is_matrix(rot) else tuple(rot)
     n = model.n_bodies
@@ -197,7 +198,10 @@ def configuration(model, rot, contraction, powers=None, steps=None):
     positions = steps * (model.spacing * (1.0 - contraction))
     rotations = powers @ model.twist_rotations
     ee_rot = powers[-1]
-    ee_pos = positions[-1] + ee_rot[:, 2] * model.h
+    if ee_position is None:
+        ee_pos = positions[-1] + ee_rot[:, 2] * model.h
+    else:
+        ee_pos = np.array(ee_position, dtype=float)
     bend, direction, tw = decompose_quat(quat)
     return Configuration(rotations, positions, ee_pos, ee_rot, bend * (n - 1), direction,
                          tw * (n - 1), contraction, quat)
@@ -288,7 +292,7 @@ def snap_straight(model, quat):
 
 def _fit_contraction(model, a, b, goal):
     """Best (1 - c) for ``goal`` within the contraction limits; returns (c, reason)."""
-    (ax, ay, az), (bx, by, bz) = a.tolist(), b.tolist()
+    (ax, ay, az), (bx, by, bz) = a, b
     gx, gy, gz = goal
     u = (ax * (gx - bx) + ay * (gy - by) + az * (gz - bz)) / (ax * ax + ay * ay + az * az)
     c = 1.0 - u
@@ -322,13 +326,18 @@ def fit_pose(model, position, goal):
     quat = (axis[0] * sh, axis[1] * sh, axis[2] * sh, math.cos(half))
     quat, reasons = _limit_quat(model, quat)
     quat = snap_straight(model, quat)
-    a, b, powers, steps = _position_terms(model, quat)
+    powers = rotation_powers(quat, model.n_bodies)
+    steps = _chain_steps(powers)
+    # ee position = (1 - c) a + b, in plain floats (three numbers: cheaper than numpy)
+    a = [v * model.spacing for v in steps[-1].tolist()]
+    b = [v * model.h for v in powers[-1][:, 2].tolist()]
     position = [float(v) for v in position]
     c, reason = _fit_contraction(model, a, b, position)
     if reason:
         reasons.append(reason)
-    config = configuration(model, quat, c, powers, steps)
-    pos_err = math.dist(config.ee_position.tolist(), position)
+    ee = [(1.0 - c) * ai + bi for ai, bi in zip(a, b)]
+    config = configuration(model, quat, c, powers, steps, ee)
+    pos_err = math.dist(ee, position)
     axis_j, angle_j = quat_axis_angle(quat)
     she = math.sin(0.5 * angle_j * n_j)
     q_ee = (axis_j[0] * she, axis_j[1] * she, axis_j[2] * she, math.cos(0.5 * angle_j * n_j))

@@ -200,6 +200,14 @@ class StaticsSolver:
         self._mass_local_col = (self._node_mass @ model.nodes_local)[:, :, None]  # (N-1, 3, 1)
         gx, gy, gz = model.gravity * self.moment_scale
         self._gravity_cross = np.array([[0.0, -gz, gy], [gz, 0.0, -gx], [-gy, gx, 0.0]])
+        # small models: the load moments are linear in the rotations' entries, one product
+        # (row 6k + 3 + j, column 9k + 3i + l holds c_kl [g]x_ij)
+        self._b_map = None
+        if not self.sparse:
+            self._b_map = np.zeros((self.n_eq, 9 * (n - 1)))
+            for k, c in enumerate(self._mass_local_col[:, :, 0]):
+                block = np.einsum('l,ij->jil', c, self._gravity_cross).reshape(3, 9)
+                self._b_map[6 * k + 3:6 * k + 6, 9 * k:9 * k + 9] = block
         self._iab = np.concatenate((self.ia, self.ib))
         eps = np.zeros((3, 3, 3))
         eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
@@ -233,9 +241,12 @@ class StaticsSolver:
         blocks = np.concatenate((dd, mom), axis=1)
         # load moments: sum_n m_n (x_n - o) x g = (R c) x g with c the body's local
         # mass-weighted node sum, and a x g = a . [g]x (row form)
-        b_eq = self._b_const.copy()
-        b_eq[self._b_moment_rows] = (np.matmul(rot[1:], self._mass_local_col).reshape(-1, 3)
-                                     @ self._gravity_cross).ravel()
+        if self._b_map is not None:
+            b_eq = self._b_const + self._b_map @ rot[1:].reshape(-1)
+        else:
+            b_eq = self._b_const.copy()
+            b_eq[self._b_moment_rows] = (np.matmul(rot[1:], self._mass_local_col)
+                                         .reshape(-1, 3) @ self._gravity_cross).ravel()
         k = model.stiffness
         upper = self._upper_const if self._upper_const is not None \
             else k * (1.0 - model.l0_min / lengths)
