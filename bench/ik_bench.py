@@ -176,8 +176,14 @@ def main(argv=None):
     for n in args.sizes:
         from hedra_ik.model import RobotModel
         goals = trajectory(RobotModel.from_profile('paper_sim', {'n_bodies': n}), args.goals)
-        t_ours, res_ours, methods = run_ours(n, goals)
-        entry = {'N': n, 'hedra_ik': (t_ours, res_ours, len(goals)), 'methods': methods}
+        # hedra_ik runs the whole trajectory three times (a fresh solver each time): before,
+        # between and after the baselines, so that this VM's drift shows; samples pooled
+        passes = []
+
+        def ours_pass():
+            passes.append(run_ours(n, goals))
+        ours_pass()
+        entry = {'N': n}
         t_px, res_px, _ = run_ours(n, subset(goals, budgets['proxsuite'].get(n, 100)),
                                    dual=False, reuse_active_set=False)
         entry['proxsuite'] = (t_px, res_px, len(t_px))
@@ -187,6 +193,15 @@ def main(argv=None):
             t_b, res_b, failed = run_baseline(n, sub, which)
             entry[which] = (t_b, res_b, len(sub))
             entry['failed'][which] = failed
+            ours_pass()
+        t_ours = np.concatenate([t for t, _, _ in passes])
+        res_ours = max(r for _, r, _ in passes)
+        methods = {}
+        for _, _, m in passes:
+            for key, count in m.items():
+                methods[key] = methods.get(key, 0) + count
+        entry.update({'hedra_ik': (t_ours, res_ours, len(t_ours)), 'methods': methods,
+                      'passes': [(np.median(t), np.percentile(t, 99)) for t, _, _ in passes]})
         rows.append(entry)
         p50 = np.median(t_ours) * 1e3
         print(f'N={n:3d}: hedra_ik p50 {p50:.3f} ms p99 {np.percentile(t_ours, 99) * 1e3:.3f} ms '
@@ -228,7 +243,9 @@ def markdown(rows, info, command):
              '`proxsuite` is the same solver with both switched off (proxsuite on every '
              'goal). `qpsolvers` rebuilds proxqp per goal; `SLSQP` is scipy on the same QP. '
              'Goals: how many goals of the trajectory each solver ran (evenly spaced subset '
-             'for the slow ones).', '',
+             'for the slow ones); hedra_ik ran the whole trajectory three times per N, each '
+             'with a fresh solver (before the baselines, after qpsolvers, after SLSQP), and '
+             'its row pools the three passes (each pass\'s p50 / p99 in the last table).', '',
              '| N | solver | goals | p50 ms | p99 ms | mean ms | max residual N |',
              '|---|---|---|---|---|---|---|']
     for row in rows:
@@ -252,6 +269,14 @@ def markdown(rows, info, command):
             f'{np.median(row["proxsuite"][0]) / ours:.1f}x | '
             f'{row["hedra_ik"][0].mean() / base:.1f} | {ours / base_p50:.1f} | '
             f'{row["N"] / rows[0]["N"]:.0f} |')
+    lines += ['', '| N | hedra_ik pass 1 p50 / p99 ms | pass 2 | pass 3 | SLSQP p50 / mean of '
+              'passes 2 and 3 p50 (the passes just before and after SLSQP) |',
+              '|---|---|---|---|---|']
+    for row in rows:
+        near = 0.5 * (row['passes'][1][0] + row['passes'][2][0])
+        lines.append(f'| {row["N"]} | ' + ' | '.join(
+            f'{p50 * ms:.3f} / {p99 * ms:.3f}' for p50, p99 in row['passes'])
+            + f' | {np.median(row["SLSQP"][0]) / near:.0f}x |')
     lines += ['', 'Targets: N = 6 p50 <= 0.3 ms and p99 <= 1 ms; >= 20x faster than SLSQP; '
               'per-goal cost from N = 6 to 48 growing no faster than linearly.', END]
     return '\n'.join(lines) + '\n'
