@@ -14,6 +14,8 @@ blocking request/reply with that bound.  The safety rules are those of
 """
 
 import math
+import os
+import sys
 from typing import Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,7 +28,7 @@ from hedra_msgs.msg import ActuatorCommand, BoardStatus, CableCommand
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -47,6 +49,44 @@ CYCLE_IN_FLIGHT = 2
 COMMAND_IN_FLIGHT = 4
 
 LINK_STATES = {CONNECTED: BoardStatus.LINK_CONNECTED, CONNECTING: BoardStatus.LINK_CONNECTING}
+
+EXECUTOR_ENV = 'HEDRA_EXECUTOR'
+EXECUTORS = ('events', 'single')
+
+
+def make_executor(kind: Optional[str] = None, context=None) -> Executor:
+    """
+    Return the executor :func:`main` spins the node on.
+
+    :param kind: ``events`` (the default) for rclpy.experimental.EventsExecutor, whose
+        C++ loop hands each ready subscription, timer and service to Python without
+        rebuilding a wait set per callback (the command path's hop is shorter, see
+        README.md), or ``single`` for rclpy's SingleThreadedExecutor; None reads the
+        environment variable ``HEDRA_EXECUTOR``.  An rclpy without the EventsExecutor
+        gets the SingleThreadedExecutor.
+    """
+    kind = kind if kind is not None else (os.environ.get(EXECUTOR_ENV) or EXECUTORS[0])
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: choose one of {", ".join(EXECUTORS)}')
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin(executor: Executor, context=None) -> None:
+    """
+    Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
+
+    In steps of ``spin_once``: the EventsExecutor's own ``spin()`` of this rclpy (7.1.6)
+    busy-waits at 100 % CPU without ever running a timer, and ignores SIGINT.
+    """
+    while rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=0.1)
 
 
 def _float_param(default, lo, hi, description):
@@ -751,15 +791,23 @@ class DriverNode(LifecycleNode):
 def main(args=None):
     """Run the driver node (configure/activate through its lifecycle services)."""
     rclpy.init(args=args)
+    try:
+        executor = make_executor()
+    except ValueError as exc:
+        rclpy.try_shutdown()
+        print(f'driver_node: {exc}', file=sys.stderr)
+        raise SystemExit(2)
     node = DriverNode()
     try:
         if node.param('autostart'):
             if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
                 node.trigger_activate()
-        rclpy.spin(node)
+        executor.add_node(node)
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown()
         try:
             node.safety.deactivate()
             node._stop_motors('exit')

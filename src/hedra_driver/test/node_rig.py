@@ -4,14 +4,13 @@ import gc
 import os
 import time
 
-from hedra_driver.driver_node import DriverNode
+from hedra_driver.driver_node import DriverNode, make_executor
 from hedra_driver.mock_board import MockBoard
 from hedra_msgs.msg import ActuatorCommand, BoardStatus, CableCommand
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -41,8 +40,13 @@ class Rig:
     """Everything a node test needs; call :meth:`close` in teardown."""
 
     def __init__(self, tmp_path, board_kwargs=None, start_board=True, calibration=None,
-                 **params):
-        """Start the mock board (unless told not to) and create the nodes."""
+                 executor=None, **params):
+        """
+        Start the mock board (unless told not to) and create the nodes.
+
+        ``executor``: ``single`` or ``events`` (see :func:`make_executor`); default the
+        environment variable ``HEDRA_TEST_EXECUTOR``, else ``single``.
+        """
         self.link_path = str(tmp_path / 'board')
         cal_path = tmp_path / 'calibration.yaml'
         cal_path.write_text(yaml.safe_dump(calibration or CALIBRATION))
@@ -77,7 +81,8 @@ class Rig:
         self.home_cli = self.peer.create_client(Trigger, '/driver_node/home')
         self.change_cli = self.peer.create_client(ChangeState, '/driver_node/change_state')
         self.get_state_cli = self.peer.create_client(GetState, '/driver_node/get_state')
-        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor = make_executor(
+            executor or os.environ.get('HEDRA_TEST_EXECUTOR') or 'single', context=self.ctx)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
 

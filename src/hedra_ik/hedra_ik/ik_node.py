@@ -5,19 +5,24 @@ Subscribes ``/hedra/goal_pose`` (PoseStamped, reliable, keep-last 1), publishes
 ``/hedra/cable_command`` (hedra_msgs/CableCommand) for every goal with its status and
 ``/hedra/ik_markers`` (MarkerArray) for RViz, and serves ``/hedra/ik/solve`` (SolveIK) for
 what-if queries that command nothing. Parameters: ``profile`` plus every profile field.
+
+``main`` spins the node on rclpy.experimental.EventsExecutor (``HEDRA_EXECUTOR=single``:
+rclpy's SingleThreadedExecutor; see :func:`make_executor`).
 """
 
+import os
 import sys
 import threading
 
 from geometry_msgs.msg import Point, Pose, PoseStamped
 from hedra_msgs.msg import CableCommand
 from hedra_msgs.srv import SolveIK
+import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -35,6 +40,43 @@ STRING_FIELDS = {'topology': 'cable topology: nine or six',
                  'actuation': 'actuation: every_cable or prototype'}
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE)
+EXECUTOR_ENV = 'HEDRA_EXECUTOR'
+EXECUTORS = ('events', 'single')
+
+
+def make_executor(kind=None, context=None) -> Executor:
+    """
+    Return the executor :func:`main` spins the node on.
+
+    :param kind: ``events`` (the default) for rclpy.experimental.EventsExecutor, whose C++
+        loop hands each ready subscription, timer and service to Python without rebuilding
+        a wait set per callback (a goal reaches the callback sooner), or ``single`` for
+        rclpy's SingleThreadedExecutor; None reads the environment variable
+        ``HEDRA_EXECUTOR``.  An rclpy without the EventsExecutor gets the
+        SingleThreadedExecutor.
+    """
+    kind = kind if kind is not None else (os.environ.get(EXECUTOR_ENV) or EXECUTORS[0])
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: choose one of {", ".join(EXECUTORS)}')
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin(executor: Executor, context=None) -> None:
+    """
+    Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
+
+    In steps of ``spin_once``: the EventsExecutor's own ``spin()`` of this rclpy (7.1.6)
+    busy-waits at 100 % CPU without ever running a timer, and ignores SIGINT.
+    """
+    while rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=0.1)
 
 
 def _descriptor(key):
@@ -62,6 +104,11 @@ def _pose_msg(position, quat):
     return pose
 
 
+def _floats(values):
+    """Return ``values`` as a list of Python floats (numpy's ``tolist``: 7x a comprehension)."""
+    return np.asarray(values, dtype=np.float64).tolist()
+
+
 def command_from_result(result, goal_msg, stamp):
     """Fill a CableCommand from an :class:`hedra_ik.solver.IKResult`."""
     msg = CableCommand()
@@ -77,11 +124,11 @@ def command_from_result(result, goal_msg, stamp):
     if result.has_solution and st is not None and st.ok:
         model = result.model
         msg.cable_names = list(model.cable_names)
-        msg.cable_rest_lengths = [float(v) for v in st.rest_lengths]
-        msg.cable_tensions = [float(v) for v in st.tensions]
+        msg.cable_rest_lengths = _floats(st.rest_lengths)
+        msg.cable_tensions = _floats(st.tensions)
         msg.actuator_names = list(model.actuator_names)
-        msg.actuator_rest_lengths = [float(v) for v in st.actuator_rest_lengths]
-        msg.actuator_tensions = [float(v) for v in st.actuator_tensions]
+        msg.actuator_rest_lengths = _floats(st.actuator_rest_lengths)
+        msg.actuator_tensions = _floats(st.actuator_tensions)
     ee = result.ee_pose()
     if ee is not None:
         msg.predicted_ee_pose = _pose_msg(ee['position'], ee['orientation_xyzw'])
@@ -239,10 +286,17 @@ class IKNode(Node):
 def main(args=None):
     """Run the node until shutdown."""
     rclpy.init(args=args)
+    try:
+        executor = make_executor()
+    except ValueError as exc:
+        rclpy.try_shutdown()
+        print(f'ik_node: {exc}', file=sys.stderr)
+        raise SystemExit(2)
     node = None
     try:
         node = IKNode()
-        rclpy.spin(node)
+        executor.add_node(node)
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, RuntimeError, ParameterException) as exc:
@@ -251,6 +305,7 @@ def main(args=None):
         print(f'ik_node: refusing to start, invalid profile: {exc}', file=sys.stderr)
         raise SystemExit(1)
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

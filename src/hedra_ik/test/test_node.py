@@ -179,3 +179,120 @@ def test_markers_bars_red_cables_by_tension(paper):
     assert cables.colors[2 * top].r == pytest.approx(1.0)
     assert cables.colors[2 * low].r < cables.colors[2 * top].r
     assert markers_from_result(paper.solve_pose([0, 0, 0.7], [0, 0, 0, 0]), Time()).markers == []
+
+
+def test_command_from_result_carries_the_solution_exactly(paper):
+    from builtin_interfaces.msg import Time
+    from hedra_ik.ik_node import command_from_result
+    goal = PoseStamped()
+    goal.header.frame_id = 'hedra_base'
+    res = paper.solve_shape(0.3, 0.2)
+    st = res.statics
+    cmd = command_from_result(res, goal, Time(sec=3, nanosec=4))
+    assert cmd.header.stamp == Time(sec=3, nanosec=4) and cmd.header.frame_id == 'hedra_base'
+    assert cmd.goal is goal and cmd.status == CableCommand.OK and cmd.message == res.message
+    assert list(cmd.cable_names) == paper.model.cable_names
+    assert list(cmd.actuator_names) == paper.model.actuator_names
+    for field in ('cable_rest_lengths', 'cable_tensions'):
+        assert list(getattr(cmd, field)) == [float(v) for v in getattr(st, field[6:])]
+    for field in ('actuator_rest_lengths', 'actuator_tensions'):
+        assert list(getattr(cmd, field)) == [float(v) for v in getattr(st, field)]
+    assert cmd.solve_time == float(res.solve_time)
+    assert cmd.equilibrium_residual == float(res.residual)
+    ee = res.ee_pose()
+    pose = cmd.predicted_ee_pose
+    assert [pose.position.x, pose.position.y, pose.position.z] == ee['position']
+    assert [pose.orientation.x, pose.orientation.y, pose.orientation.z,
+            pose.orientation.w] == ee['orientation_xyzw']
+    bad = command_from_result(paper.solve_pose([0, 0, 0.7], [0, 0, 0, 0]), goal, Time())
+    assert bad.status == CableCommand.INVALID_GOAL and len(bad.cable_rest_lengths) == 0
+    assert len(bad.actuator_names) == 0 and math.isnan(bad.equilibrium_residual)
+
+
+def test_make_executor_kinds(monkeypatch):
+    from hedra_ik.ik_node import make_executor
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+
+    def kind(executor):
+        name = type(executor).__name__
+        executor.shutdown()
+        return name
+    try:
+        monkeypatch.delenv('HEDRA_EXECUTOR', raising=False)
+        assert kind(make_executor(context=context)) == 'EventsExecutor', 'the default'
+        assert kind(make_executor('single', context=context)) == 'SingleThreadedExecutor'
+        monkeypatch.setenv('HEDRA_EXECUTOR', 'single')
+        assert kind(make_executor(context=context)) == 'SingleThreadedExecutor'
+        with pytest.raises(ValueError, match='HEDRA_EXECUTOR'):
+            make_executor('multi', context=context)
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_goal_in_command_out_on_the_events_executor():
+    from hedra_ik.ik_node import make_executor
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    executor = make_executor('events', context=context)
+    node = IKNode(context=context)
+    peer = Peer(context)
+    try:
+        assert type(executor).__name__ == 'EventsExecutor'
+        executor.add_node(node)
+        executor.add_node(peer.node)
+        wait_connected(executor, node, peer)
+        peer.pub.publish(peer.goal(z=0.72))
+        assert spin_until(executor, lambda: len(peer.commands) >= 1)
+        assert peer.commands[-1].status == CableCommand.OK
+        assert peer.commands[-1].goal.pose.position.z == pytest.approx(0.72)
+        future = peer.client.call_async(SolveIK.Request(goal=peer.goal(z=0.6, x=0.1),
+                                                        position_only=True))
+        assert spin_until(executor, future.done)
+        assert future.result().command.status == CableCommand.OK
+    finally:
+        executor.shutdown()
+        peer.node.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def cpu_seconds(pid):
+    """User + system CPU time of a process, s (Linux /proc)."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_main_answers_goals_and_stops_on_sigint(executor):
+    import signal
+    import subprocess
+    import sys
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=DOMAIN)
+    peer = Peer(context)
+    peer_executor = SingleThreadedExecutor(context=context)
+    peer_executor.add_node(peer.node)
+    env = dict(os.environ, HEDRA_EXECUTOR=executor, ROS_DOMAIN_ID=str(DOMAIN),
+               PYTHONPATH=os.pathsep.join(sys.path))
+    proc = subprocess.Popen([sys.executable, '-m', 'hedra_ik.ik_node'], env=env,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert spin_until(peer_executor, lambda: peer.pub.get_subscription_count() > 0,
+                          timeout=15.0)
+        assert spin_until(peer_executor, lambda: peer.commands or peer.pub.publish(
+            peer.goal(z=0.72)), timeout=10.0)
+        assert peer.commands[-1].status == CableCommand.OK
+        cpu = cpu_seconds(proc.pid)
+        spin_until(peer_executor, lambda: False, timeout=1.0)
+        assert cpu_seconds(proc.pid) - cpu < 0.5, 'an idle ik_node must not busy-wait'
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=5.0) == 0, proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        peer_executor.shutdown()
+        peer.node.destroy_node()
+        rclpy.try_shutdown(context=context)
