@@ -11,10 +11,19 @@ this bench's publisher.  Times are ``time.monotonic()`` (CLOCK_MONOTONIC, one cl
 processes on Linux): just before ``publish`` in the bench, and in the driver process at
 ``SerialLink.on_write`` right after the frame is written to the port.
 
+The IK and driver processes spin ``--executor``: ``single`` (rclpy's SingleThreadedExecutor)
+or ``events`` (rclpy.experimental.EventsExecutor), both in ``spin_once`` steps; ``single,events``
+measures every driver on both, alternating in every round.
+
 Goals alternate every ``--period`` s between the upright reference pose and a pose 0.1 rad
-bent (both solved); the latency of a goal is from its publish to the first SET_TARGETS written
-after it whose targets differ from the last ones written before it (the motors have settled
-by then).  Reported in the same run:
+bent (both solved); 0.25 s lets the motors settle between goals, 0.02 s streams them as a
+planner would (50 Hz).  Each goal is followed by its ``header.stamp`` (the IK call, the
+CableCommand's ``goal`` and the driver callback that handles it).  Two latencies per goal:
+*matched*, from its publish to the first SET_TARGETS written once the driver's callback has
+this goal's CableCommand (valid at any rate), and *first differing*, the historic measure:
+to the first SET_TARGETS after the publish whose targets differ from the last ones before it
+(valid only when the motors settle between goals; while they ramp, every cycle tick differs).
+Reported in the same run:
 
 - ``ik hop``: publish -> the CableCommand received by a subscriber in the bench process
   (IK solve plus two DDS hops: the floor any driver sees);
@@ -23,13 +32,16 @@ by then).  Reported in the same run:
   measurement with the driver code of ``REV`` (``git archive`` into a temporary directory),
   so the ratio compares both drivers on the same machine at the same time; the two drivers
   alternate ``--rounds`` times (fresh processes each time) so that drifting load hits both.
-- a breakdown per hop from the IK process's callback start and end and the driver
-  process's command callback start.
+- a breakdown per hop from the IK process's callback start and end (and inside it: when
+  ``solve_pose`` returns, when ``publish`` starts and returns) and the driver process's
+  command callback start.
 
-Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 200``
+Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 200
+[--executor single,events] [--period 0.02 --goals 1000] [--no-ik-hop]``
 """
 
 import argparse
+import bisect
 import json
 import os
 import statistics
@@ -76,6 +88,28 @@ def make_solver(profile):
     return solver
 
 
+def stamp_ns(stamp):
+    """Return a builtin_interfaces/Time as integer nanoseconds (the goal's identity)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def make_executor(kind):
+    """Return the executor a node process spins (``--executor``): single or events."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def executor_list(text):
+    """Parse ``--executor``: ``single``, ``events`` or a comma-separated list of them."""
+    kinds = [k.strip() for k in text.split(',') if k.strip()]
+    if not kinds or any(k not in ('single', 'events') for k in kinds):
+        raise argparse.ArgumentTypeError(f'{text!r}: single, events or single,events')
+    return kinds
+
+
 def wait_for_stdin_eof():
     """Return an Event set when stdin closes (the parent says stop)."""
     done = threading.Event()
@@ -94,7 +128,6 @@ def role_ik(args):
     import rclpy
     from hedra_ik.ik_node import IKNode
     from hedra_ik.solver import IKSolver
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     rclpy.init()
     node = IKNode(parameter_overrides=[Parameter('profile', value=args.profile)])
@@ -104,16 +137,32 @@ def role_ik(args):
         raise SystemExit(1)
     calls = []
     on_goal = node._on_goal
+    marks = {}
+    solve_pose, publish = node.solver.solve_pose, node._cmd_pub.publish
+
+    def timed_solve(*a, **kw):  # instance attributes shadow the methods the callback calls
+        result = solve_pose(*a, **kw)
+        marks['solved'] = time.monotonic()
+        return result
+
+    def timed_publish(msg):
+        marks['publish'] = time.monotonic()
+        publish(msg)
+        marks['published'] = time.monotonic()
+    node.solver.solve_pose, node._cmd_pub.publish = timed_solve, timed_publish
 
     def timed(msg):  # the subscription holds the bound method: wrap what it calls
+        marks.clear()
         t0 = time.monotonic()
         on_goal(msg)
-        calls.append((t0, time.monotonic()))
+        calls.append((t0, time.monotonic(), stamp_ns(msg.header.stamp), marks.get('solved'),
+                      marks.get('publish'), marks.get('published')))
     node._goal_sub.callback = timed
-    ex = SingleThreadedExecutor()
+    ex = make_executor(args.executor)
     ex.add_node(node)
     done = wait_for_stdin_eof()
-    print(f'READY ik {type(node.solver).__name__} {node.solver.model.name}', flush=True)
+    print(f'READY ik {type(node.solver).__name__} {node.solver.model.name} '
+          f'{type(ex).__name__}', flush=True)
     while not done.is_set():
         ex.spin_once(timeout_sec=0.05)
     node.destroy_node()
@@ -127,7 +176,6 @@ def role_driver(args):
     import rclpy
     from hedra_driver import protocol as p
     from hedra_driver.driver_node import DriverNode
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     if os.environ.get('BENCH_SWITCH_INTERVAL'):
         sys.setswitchinterval(float(os.environ['BENCH_SWITCH_INTERVAL']))
@@ -164,14 +212,15 @@ def role_driver(args):
                 on_command = entity.callback
 
                 def timed(msg, on_command=on_command):
-                    entered.append(time.monotonic())
+                    entered.append((time.monotonic(), stamp_ns(msg.goal.header.stamp)))
                     on_command(msg)
                 entity.callback = timed
-        ex = SingleThreadedExecutor()
+        ex = make_executor(args.executor)
         ex.add_node(drv)
         done = wait_for_stdin_eof()
         import hedra_driver
-        print(f'READY driver {os.path.dirname(hedra_driver.__file__)}', flush=True)
+        print(f'READY driver {os.path.dirname(hedra_driver.__file__)} {type(ex).__name__}',
+              flush=True)
         while not done.is_set():
             ex.spin_once(timeout_sec=0.05)
         counters = {k: getattr(drv.link, k) for k in (
@@ -252,20 +301,23 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
     log_path = os.path.join(tmp, f'driver-{label}.log')
     log = open(log_path, 'w')
     driver, ready = start([sys.executable, me, '--role', 'driver', '--port', link,
-                           '--baud', str(args.baud), '--calibration', cal, '--out', out],
-                          env=env, what='driver', stderr=log)
+                           '--baud', str(args.baud), '--calibration', cal, '--out', out,
+                           '--executor', args.executor], env=env, what='driver', stderr=log)
     print(f'# {label}: {ready}', flush=True)
     ik_out = os.path.join(tmp, f'ik-{label}.json')
     ik, ready_ik = start([sys.executable, me, '--role', 'ik', '--profile', profile,
-                          '--out', ik_out], what='ik')
+                          '--out', ik_out, '--executor', args.executor], what='ik')
     print(f'# {label}: {ready_ik}', flush=True)
     node = rclpy.create_node(f'driver_latency_bench_{label}')
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE)
     goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', qos)
     commands = []
-    node.create_subscription(CableCommand, '/hedra/cable_command',
-                             lambda m: commands.append((time.monotonic(), m.status)), qos)
+    if not args.no_ik_hop:
+        node.create_subscription(CableCommand, '/hedra/cable_command',
+                                 lambda m: commands.append((time.monotonic(), m.status,
+                                                            stamp_ns(m.goal.header.stamp))),
+                                 qos)
     enable = node.create_client(SetBool, '/driver_node/enable')
     ex = SingleThreadedExecutor()
     ex.add_node(node)
@@ -280,7 +332,7 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
          msg.pose.orientation.w) = res.goal_orientation
         t_pub = time.monotonic()
         goal_pub.publish(msg)
-        return t_pub
+        return t_pub, stamp_ns(msg.header.stamp)
 
     def spin_until(end):
         while time.monotonic() < end:
@@ -290,7 +342,7 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         while time.monotonic() < deadline and not (
                 goal_pub.get_subscription_count() >= 1 and
                 node.count_publishers('/hedra/cable_command') >= 1 and
-                node.count_subscribers('/hedra/cable_command') >= 2 and
+                node.count_subscribers('/hedra/cable_command') >= 2 - args.no_ik_hop and
                 enable.service_is_ready()):
             ex.spin_once(timeout_sec=0.05)
         assert enable.wait_for_service(timeout_sec=5.0), 'no /driver_node/enable'
@@ -305,12 +357,13 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
             if first_command.is_set():
                 break
             publish(poses[k % 2])
-            spin_until(time.monotonic() + args.period)
+            spin_until(time.monotonic() + max(args.period, 0.05))
         assert first_command.is_set(), 'the driver never followed a command'
         for k in range(args.goals + 2):
-            t_pub = publish(poses[k % 2])
-            pubs.append(t_pub)
+            t_pub, stamp = publish(poses[k % 2])
+            pubs.append((t_pub, stamp))
             spin_until(t_pub + args.period)
+        spin_until(time.monotonic() + 0.1)  # the last goal's command reaches the bench
     finally:
         node.destroy_node()
         stop(ik)
@@ -321,52 +374,78 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         warnings = [line.strip() for line in f if '[WARN]' in line or '[ERROR]' in line]
     with open(out) as f:
         data = json.load(f)
-    writes = data['writes']
     with open(ik_out) as f:
         ik_calls = json.load(f)
-    driver_ms, hop_ms, missing = [], [], []
-    to_ik_ms, in_ik_ms, after_ik_ms, to_drv_ms, in_drv_ms = [], [], [], [], []
-    entered = data.get('entered', [])
-    for k, t_pub in enumerate(pubs):
+    return dict(analyse(args, pubs, data, ik_calls, commands), label=label,
+                counters=[data['counters']], warnings=warnings,
+                not_ok=sum(st != CableCommand.OK for _, st, _ in commands))
+
+
+def analyse(args, pubs, data, ik_calls, commands):
+    """Split each goal's path into hops; goals are matched to IK calls etc. by goal stamp."""
+    writes = data['writes']
+    write_times = [t for t, _ in writes]
+    ik_by_stamp, cb_by_stamp, hop_by_stamp = {}, {}, {}
+    for a, b, stamp, *split in ik_calls:
+        ik_by_stamp.setdefault(stamp, (a, b, *split))
+    for t, stamp in data.get('entered', []):
+        cb_by_stamp.setdefault(stamp, t)
+    for t, _, stamp in commands:
+        hop_by_stamp.setdefault(stamp, t)
+    out = {key: [] for key in SERIES}
+    missing, missing_matched = [], []
+    for k, (t_pub, stamp) in enumerate(pubs):
         if k < 2:
             continue  # the first two goals warm up the solver and the link
-        end = pubs[k + 1] if k + 1 < len(pubs) else t_pub + args.period
-        before = [w for t, w in writes if t < t_pub]
-        last = before[-1] if before else ''
-        first = next((t for t, w in writes if t_pub <= t < end and w != last), None)
+        end = pubs[k + 1][0] if k + 1 < len(pubs) else t_pub + args.period
+        # The historic measure: the first SET_TARGETS after the publish that differs from the
+        # last one before it (valid when the motors have settled between goals: --period
+        # 0.25 s; at a streaming rate every cycle tick while moving differs).
+        i = bisect.bisect_left(write_times, t_pub)
+        last = writes[i - 1][1] if i else ''
+        first = next((t for t, w in writes[i:] if t < end and w != last), None)
         if first is None:
             missing.append(k)
         else:
-            driver_ms.append((first - t_pub) * 1e3)
-        hop = next((t for t, _ in commands if t_pub <= t < end), None)
-        if hop is not None:
-            hop_ms.append((hop - t_pub) * 1e3)
-        call = next(((a, b) for a, b in ik_calls if t_pub <= a < end), None)
+            out['driver'].append((first - t_pub) * 1e3)
+        # Matched: the first SET_TARGETS written once the driver's callback has this goal's
+        # CableCommand (at any rate; a deferred command is sent by the next cycle tick).
+        cb = cb_by_stamp.get(stamp)
+        j = bisect.bisect_left(write_times, cb) if cb is not None else len(writes)
+        written = write_times[j] if j < len(writes) else None
+        if written is None:
+            missing_matched.append(k)
+        else:
+            out['matched'].append((written - t_pub) * 1e3)
+        if stamp in hop_by_stamp:
+            out['hop'].append((hop_by_stamp[stamp] - t_pub) * 1e3)
+        call = ik_by_stamp.get(stamp)
         if call is not None:
-            to_ik_ms.append((call[0] - t_pub) * 1e3)
-            in_ik_ms.append((call[1] - call[0]) * 1e3)
-            if first is not None:
-                after_ik_ms.append((first - call[1]) * 1e3)
-            cb = next((t for t in entered if call[0] <= t < end), None)
+            out['to_ik'].append((call[0] - t_pub) * 1e3)
+            out['in_ik'].append((call[1] - call[0]) * 1e3)
+            if len(call) == 5 and None not in call:  # solved, publish starts, published
+                out['ik_solve'].append((call[2] - call[0]) * 1e3)
+                out['ik_build'].append((call[3] - call[2]) * 1e3)
+                out['ik_publish'].append((call[4] - call[3]) * 1e3)
+                out['ik_rest'].append((call[1] - call[4]) * 1e3)
+            if written is not None:
+                out['after_ik'].append((written - call[1]) * 1e3)
             if cb is not None:
-                to_drv_ms.append((cb - call[1]) * 1e3)
-                if first is not None:
-                    in_drv_ms.append((first - cb) * 1e3)
-    return {'label': label, 'driver': driver_ms, 'hop': hop_ms, 'to_ik': to_ik_ms,
-            'in_ik': in_ik_ms, 'after_ik': after_ik_ms, 'to_drv': to_drv_ms,
-            'in_drv': in_drv_ms, 'missing': missing, 'goals': len(pubs) - 2,
-            'counters': [data['counters']],
-            'not_ok': sum(st != CableCommand.OK for _, st in commands), 'warnings': warnings}
+                out['to_drv'].append((cb - call[1]) * 1e3)
+        if cb is not None and written is not None:
+            out['in_drv'].append((written - cb) * 1e3)
+    return dict(out, missing=missing, missing_matched=missing_matched, goals=len(pubs) - 2)
 
 
-SERIES = ('driver', 'hop', 'to_ik', 'in_ik', 'after_ik', 'to_drv', 'in_drv')
+SERIES = ('driver', 'matched', 'hop', 'to_ik', 'in_ik', 'ik_solve', 'ik_build', 'ik_publish',
+          'ik_rest', 'after_ik', 'to_drv', 'in_drv')
 
 
 def merge(passes):
     """Merge the passes of one driver (rounds) and turn the series into percentiles."""
     out = dict(passes[0])
     for other in passes[1:]:
-        for key in SERIES + ('missing', 'counters', 'warnings'):
+        for key in SERIES + ('missing', 'missing_matched', 'counters', 'warnings'):
             out[key] = out[key] + other[key]
         out['goals'] += other['goals']
         out['not_ok'] += other['not_ok']
@@ -401,6 +480,14 @@ def main():
                     help='git revision of the baseline driver ("none": skip the baseline)')
     ap.add_argument('--rounds', type=int, default=2,
                     help='alternate the drivers this many times (goals split between rounds)')
+    ap.add_argument('--executor', default='single', type=executor_list,
+                    help='executor of the IK and driver processes (both drivers): single '
+                         '(rclpy\'s SingleThreadedExecutor) or events '
+                         '(rclpy.experimental.EventsExecutor); "single,events" measures both, '
+                         'alternating in every round')
+    ap.add_argument('--no-ik-hop', action='store_true',
+                    help='no CableCommand subscriber in the bench (the driver is the IK\'s '
+                         'only reader; no "ik hop" row)')
     ap.add_argument('--role', choices=['bench', 'ik', 'driver'], default='bench')
     ap.add_argument('--port')
     ap.add_argument('--calibration')
@@ -408,6 +495,7 @@ def main():
     ap.add_argument('--profile')
     args = ap.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    executors, args.executor = args.executor, args.executor[0]
     if args.role == 'ik':
         return role_ik(args)
     if args.role == 'driver':
@@ -425,44 +513,69 @@ def main():
             drivers = [('driver', None)]
             if args.baseline_rev != 'none':
                 drivers.append(('baseline', baseline_tree(args.baseline_rev, tmp)))
-            passes = {label: [] for label, _ in drivers}
-            per_round = argparse.Namespace(**vars(args))
-            per_round.goals = max(1, args.goals // args.rounds)
-            for rnd in range(args.rounds):  # alternate, so that both see the same machine
-                for label, path in drivers:
-                    passes[label].append(run_pass(per_round, tmp, f'{label}{rnd}', path,
+            configs = [(f'{label}_{ex}' if len(executors) > 1 else label, path, ex)
+                       for ex in executors for label, path in drivers]
+            passes = {label: [] for label, _, _ in configs}
+            for rnd in range(args.rounds):  # alternate, so that all see the same machine
+                for label, path, ex in configs:
+                    per_pass = argparse.Namespace(**vars(args))
+                    per_pass.goals = max(1, args.goals // args.rounds)
+                    per_pass.executor = ex
+                    passes[label].append(run_pass(per_pass, tmp, f'{label}{rnd}', path,
                                                   poses, profile))
-            results = [dict(merge(passes[label]), label=label) for label, _ in drivers]
+            results = [dict(merge(passes[label]), label=label, executor=ex)
+                       for label, _, ex in configs]
         finally:
             rclpy.try_shutdown()
     load = os.getloadavg()
     print(f'# {args.baud} baud, {args.goals} goals every {args.period} s, IK profile '
-          f'{os.path.basename(profile)} ({type(solver).__name__}); load average '
+          f'{os.path.basename(profile)} ({type(solver).__name__}), executor '
+          f'{",".join(executors)}'
+          f'{", no ik-hop subscriber" if args.no_ik_hop else ""}; '
+          f'{time.strftime("%H:%M:%S", time.gmtime())} UTC, load average '
           f'{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
     print('| measurement | n | p50 ms | p90 ms | p99 ms | max ms |')
     print('|---|---|---|---|---|---|')
     for r in results:
-        name = 'this driver' if r['label'] == 'driver' else f'baseline {args.baseline_rev}'
-        print(row(f'{name}: goal -> SET_TARGETS written', r['driver']))
+        name = 'this driver' if r['label'].startswith('driver') else \
+            f'baseline {args.baseline_rev}'
+        if len(executors) > 1:
+            name += f" [{r['executor']}]"
+        print(row(f'{name}: goal -> SET_TARGETS written (first differing)', r['driver']))
+        print(row(f'{name}: goal -> SET_TARGETS written (matched by goal stamp)',
+                  r['matched']))
         print(row(f'{name} run: goal -> CableCommand (ik hop)', r['hop']))
         print(row(f'{name} run: publish -> IK callback starts', r['to_ik']))
         print(row(f'{name} run: IK callback (solve + publish)', r['in_ik']))
+        print(row(f'{name} run: IK callback start -> solve_pose returns', r['ik_solve']))
+        print(row(f'{name} run: IK solve_pose returns -> publish (CableCommand built)',
+                  r['ik_build']))
+        print(row(f'{name} run: IK publish', r['ik_publish']))
+        print(row(f'{name} run: IK publish returns -> callback returns (markers check)',
+                  r['ik_rest']))
         print(row(f'{name}: IK callback returns -> SET_TARGETS written', r['after_ik']))
         print(row(f'{name}: IK callback returns -> driver callback starts', r['to_drv']))
         print(row(f'{name}: driver callback starts -> SET_TARGETS written', r['in_drv']))
     for r in results:
         print(f"# {r['label']}: goals {r['goals']}, no SET_TARGETS {len(r['missing'])} "
-              f"(goals {r['missing'][:20]}), "
+              f"(goals {r['missing'][:20]}), not matched {len(r['missing_matched'])}, "
               f"CableCommands not OK {r['not_ok']}, "
               f"driver {r['counters']}")
         for line in r['warnings'][:10]:
             print(f"# {r['label']} driver log: {line}")
-    for key, what in (('driver', 'goal -> SET_TARGETS'),
-                      ('after_ik', 'IK callback returns -> SET_TARGETS')):
-        if len(results) == 2 and results[0][key] and results[1][key]:
-            new, old = results[0][key], results[1][key]
-            print(f"# ratio this/baseline, {what}: p50 {new['p50'] / old['p50']:.2f}, "
-                  f"p99 {new['p99'] / old['p99']:.2f}, max {new['max'] / old['max']:.2f}")
+    by = {(r['label'].split('_')[0], r['executor']): r for r in results}
+    pairs = [(f'this/baseline [{ex}]', ('driver', ex), ('baseline', ex)) for ex in executors]
+    if len(executors) > 1:
+        pairs += [(f'this driver {b}/{a}', ('driver', b), ('driver', a))
+                  for a, b in [tuple(executors[:2])]]
+    for what, num, den in pairs:
+        for key, path in (('driver', 'goal -> SET_TARGETS (first differing)'),
+                          ('matched', 'goal -> SET_TARGETS (matched)'),
+                          ('after_ik', 'IK callback returns -> SET_TARGETS')):
+            if num in by and den in by and by[num][key] and by[den][key]:
+                new, old = by[num][key], by[den][key]
+                print(f"# ratio {what}, {path}: p50 {new['p50'] / old['p50']:.2f}, "
+                      f"p99 {new['p99'] / old['p99']:.2f}, max {new['max'] / old['max']:.2f}")
 
 
 if __name__ == '__main__':
