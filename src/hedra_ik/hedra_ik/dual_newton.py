@@ -287,7 +287,7 @@ def _dual_value(lam, b_eq, h_diag, q, g):
     return float(lam @ b_eq + q @ (0.5 * h_diag * q - g))
 
 
-def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper):
+def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper, masks=None):
     """
     Return the :class:`DualResult`, with the active set to start the next goal from.
 
@@ -295,24 +295,29 @@ def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper):
     whose Newton matrix solved it (the upright robot: most rim cables at ``q_min``). That
     piece is the better start for the next goal: its matrix is regular, and a goal that
     lifts those cables off the bound is then one step away instead of one line search per
-    cable.
+    cable. ``masks`` are the (low, up) arrays of ``solve_state`` if the caller has them.
     """
     if solve_state is not None and state.tobytes() != solve_state.tobytes():
         moved = state != solve_state
         gap = np.minimum(np.abs(q_free - lower), np.abs(q_free - upper))[moved]
-        if np.all(gap <= 1e-9 * (1.0 + np.maximum(np.abs(lower), np.abs(upper))[moved])):
-            state = solve_state
-    return DualResult(q, lam, iterations, err, state == 1, state == 2)
+        if not np.all(gap <= 1e-9 * (1.0 + np.maximum(np.abs(lower), np.abs(upper))[moved])):
+            return DualResult(q, lam, iterations, err, state == 1, state == 2)
+    elif solve_state is None:
+        return DualResult(q, lam, iterations, err, state == 1, state == 2)
+    if masks is None:
+        masks = (solve_state == 1, solve_state == 2)
+    return DualResult(q, lam, iterations, err, masks[0], masks[1])
 
 
-def _piece_solution(ops, state, hinv, b_eq, lower, upper, reg):
+def _piece_solution(ops, state, hinv, b_eq, lower, upper, reg, masks=None):
     """
     Return (singular, solve, lam): the multipliers solving the equations of a piece.
 
     ``(A_F H_F^-1 A_F^T) lam = b - A q_fixed`` with the cables of ``state`` 1 / 2 at their
-    lower / upper bound; one Newton step from anywhere on that piece lands there.
+    lower / upper bound (``masks``: those two boolean arrays, if the caller has them); one
+    Newton step from anywhere on that piece lands there.
     """
-    low, up = state == 1, state == 2
+    low, up = masks if masks is not None else (state == 1, state == 2)
     rhs = b_eq - ops.matvec(lower * low + upper * up)
     free = state == 0
     singular = _singular(free, ops.n)
@@ -361,9 +366,11 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         low, up = piece
         solve_state = low.view(np.int8) + 2 * up.view(np.int8)
         solve_key = solve_state.tobytes()
-        singular, solve, lam = _piece_solution(ops, solve_state, hinv, b_eq, lower, upper, reg)
+        singular, solve, lam = _piece_solution(ops, solve_state, hinv, b_eq, lower, upper, reg,
+                                               piece)
         if lam is None:
             return None
+    start_state = solve_state  # its (low, up) masks are ``piece``
     g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper)
     # Pivots from a square piece (as many free cables as rows, the usual case here), as
     # in the dual simplex method: while the piece's solution only puts free cables beyond
@@ -409,7 +416,7 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     for it in range(max_iter):
         if err <= tol:
             return _result(q, lam, pivots + it, err, state, solve_state, q_free, lower,
-                           upper)
+                           upper, piece if solve_state is start_state else None)
         if not math.isfinite(err):
             return None
         step = None

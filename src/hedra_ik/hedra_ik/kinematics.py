@@ -13,8 +13,6 @@ import numpy as np
 from scipy.optimize import brentq
 
 EZ = np.array([0.0, 0.0, 1.0])
-_EYE = np.eye(3)
-_ARANGE = np.arange(256.0)
 
 
 def quat_to_matrix(quat):
@@ -135,17 +133,24 @@ def rotation_powers(quat, count):
     if _is_matrix(quat):
         quat = matrix_to_quat(quat)
     (x, y, z), angle = quat_axis_angle(quat)
-    # Rodrigues, R^k = I + sin(k a) K + (1 - cos(k a)) K^2, as one product for all k
-    basis = np.array([(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+    # Rodrigues, R^k = (I + K^2) + sin(k a) K - cos(k a) K^2, as one product for all k
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    basis = np.array([(1.0 - yy - zz, xy, xz, xy, 1.0 - xx - zz, yz, xz, yz, 1.0 - xx - yy),
                       (0.0, -z, y, z, 0.0, -x, -y, x, 0.0),
-                      (-y * y - z * z, x * y, x * z, x * y, -x * x - z * z, y * z,
-                       x * z, y * z, -x * x - y * y)])  # I, K, K @ K for a unit axis
-    ang = _ARANGE[:count] * angle if count <= len(_ARANGE) else np.arange(count) * angle
-    coef = np.empty((count, 3))
-    coef[:, 0] = 1.0
-    np.sin(ang, out=coef[:, 1])
-    np.subtract(1.0, np.cos(ang), out=coef[:, 2])
-    return (coef @ basis).reshape(count, 3, 3)
+                      (yy + zz, -xy, -xz, -xy, xx + zz, -yz, -xz, -yz, xx + yy)])
+    sin_cos = np.sin(_phases(count) * angle + _QUARTER)  # (count, 2): sin(k a), cos(k a)
+    return (basis[0] + sin_cos @ basis[1:]).reshape(count, 3, 3)
+
+
+_PHASES = {}
+_QUARTER = np.array([0.0, 0.5 * math.pi])  # sin(x + pi / 2) = cos(x)
+
+
+def _phases(count):
+    """Return the (count, 2) array of ``[k, k]`` rows, k = 0 .. count - 1."""
+    if count not in _PHASES:
+        _PHASES[count] = np.repeat(np.arange(float(count))[:, None], 2, axis=1)
+    return _PHASES[count]
 
 
 _CHAINS = {}

@@ -186,6 +186,20 @@ def normalise_quaternion(quat):
     return np.array([x / norm, y / norm, z / norm, w / norm]), ''
 
 
+def _goal_floats(frame_id, position, orientation_xyzw):
+    """Return (position, unit quaternion) as float lists if check_goal passes, else None."""
+    if frame_id != BASE_FRAME:
+        return None
+    pos, quat = _finite_floats(position, 3), _finite_floats(orientation_xyzw, 4)
+    if pos is None or quat is None:
+        return None
+    x, y, z, w = quat
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if abs(norm - 1.0) > 1e-3:
+        return None
+    return pos, [x / norm, y / norm, z / norm, w / norm]
+
+
 def check_goal(frame_id, position, orientation_xyzw=None):
     """
     Validate a goal: its frame, a finite position and (if given) a near-unit quaternion.
@@ -263,11 +277,14 @@ class IKSolver:
         :return: :class:`IKResult`
         """
         start = time.perf_counter()
-        pos, quat, err = check_goal(frame_id, position, orientation_xyzw)
-        if err:
-            return self._invalid(err, position, orientation_xyzw, start)
-        fit = kinematics.fit_pose(self.model, pos, quat)
-        return self._finish(fit, pos.tolist(), quat.tolist(), start)
+        floats = _goal_floats(frame_id, position, orientation_xyzw)
+        if floats is None:  # check_goal says what is wrong (or converts odd sequences)
+            pos, quat, err = check_goal(frame_id, position, orientation_xyzw)
+            if err:
+                return self._invalid(err, position, orientation_xyzw, start)
+            floats = pos.tolist(), quat.tolist()
+        fit = kinematics.fit_pose(self.model, *floats)
+        return self._finish(fit, *floats, start)
 
     def solve_position(self, position, frame_id=BASE_FRAME):
         """

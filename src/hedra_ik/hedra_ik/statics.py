@@ -32,6 +32,7 @@ from hedra_ik.model import BAR_PAIRS
 _OUT = proxsuite.proxqp.QPSolverOutput
 _BIG = 1e12
 _ONES3 = np.ones(3)
+_PLUS_MINUS = np.array([1.0, -1.0])[:, None, None]  # (2, 1, 1): stacks d over -d
 
 
 class QPProblem:
@@ -162,6 +163,8 @@ class StaticsSolver:
         self.incidence = np.zeros((model.n_nodes, self.m))
         self.incidence[self.ia, np.arange(self.m)] = -1.0
         self.incidence[self.ib, np.arange(self.m)] = 1.0
+        self._incidence_free = self.incidence[4:].copy()  # the free bodies' nodes
+        self._loads_free = model.node_loads[4:].reshape(n - 1, 4, 3)
         # flat indices into the row-major (n_eq x m) equality matrix
         cols = np.arange(self.m)
         six = np.arange(6)
@@ -230,11 +233,12 @@ class StaticsSolver:
         # node offsets from their body's origin, then world positions
         offs = np.matmul(model.nodes_local, rot.transpose(0, 2, 1))
         nodes = (offs + config.positions[:, None, :]).reshape(-1, 3)
-        d = nodes.take(self.ia, axis=0) - nodes.take(self.ib, axis=0)
+        ends = nodes.take(self._iab, axis=0).reshape(2, self.m, 3)
+        d = ends[0] - ends[1]
         lengths = np.sqrt((d * d) @ _ONES3)
         # every cable's column: (d, r x d / h) on its lower body's rows and the same with
         # -d on its upper body's, r being the node's offset from the body origin
-        dd = np.concatenate((d, -d))
+        dd = (d * _PLUS_MINUS).reshape(-1, 3)
         r = offs.reshape(-1, 3).take(self._iab, axis=0)
         # r x d through the Levi-Civita symbol: fewer numpy calls than by components
         mom = (r[:, :, None] * dd[:, None, :]).reshape(-1, 9) @ self._levi_civita
@@ -284,8 +288,8 @@ class StaticsSolver:
         if nodes is None:
             nodes = model.node_positions(config.rotations, config.positions)
         d = nodes[self.ia] - nodes[self.ib] if directions is None else directions
-        force = self.incidence @ (q[:, None] * d)
-        total = (force + model.node_loads).reshape(model.n_bodies, 4, 3)[1:]
+        force = ((self._incidence_free * q) @ d).reshape(-1, 4, 3)
+        total = force + self._loads_free
         rot = config.rotations[1:]
         local = np.matmul(total, rot).reshape(-1, 12)  # each body's node loads, body frame
         split = local @ self._bar_split
