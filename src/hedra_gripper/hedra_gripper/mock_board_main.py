@@ -10,7 +10,12 @@ Same conventions as ``hedra-mock-board``: prints ``PTY <path>`` first (and again
 hang-up), ``--link PATH`` keeps a symlink to the pty, fault commands are read as lines on
 stdin (``stall 3``, ``driver-fault 3``, ``hangup 1.5``, ... see hedra_driver.mock_board),
 plus ``place <ball|toy|nothing> [diameter_m [dx_m dy_m]]`` and ``remove`` for the object
-between the jaws.  Runs until stdin closes (unless ``--no-stdin``), SIGTERM or SIGINT.
+between the jaws, and ``state``, answered by one line of the board's and the plant's state as
+of now (a test's window into the board process; :func:`parse_state` reads it back)::
+
+    STATE uptime_ms=1234 faults=0,0,0,0 aperture=0.045 tension=0 grip=0 can_lift=0
+
+Runs until stdin closes (unless ``--no-stdin``), SIGTERM or SIGINT.
 """
 
 import argparse
@@ -55,6 +60,36 @@ def apply_gripper_command(plant, line):
     return f'OK {line.strip()}'
 
 
+def state_line(board, plant):
+    """Return the ``STATE ...`` answer: board uptime, every motor's faults, the plant."""
+    status = board.status()  # advances the board to now first
+    faults = ','.join(str(m.faults) for m in status.motors)
+    return (f'STATE uptime_ms={status.uptime_ms} faults={faults} '
+            f'aperture={plant.aperture!r} tension={plant.tension!r} '
+            f'grip={plant.grip_force()!r} can_lift={int(plant.can_lift())}')
+
+
+def parse_state(line):
+    """
+    Read a ``STATE ...`` line back into a dict.
+
+    ``uptime_ms`` and ``can_lift`` become ints, ``faults`` a list of ints, the rest floats.
+    """
+    words = line.split()
+    if not words or words[0] != 'STATE':
+        raise ValueError(f'not a STATE line: {line!r}')
+    state = {}
+    for word in words[1:]:
+        key, _, value = word.partition('=')
+        if key == 'faults':
+            state[key] = [int(v) for v in value.split(',') if v]
+        elif key in ('uptime_ms', 'can_lift'):
+            state[key] = int(value)
+        else:
+            state[key] = float(value)
+    return state
+
+
 def main(argv=None):
     """Run the board until stdin closes, SIGTERM or SIGINT."""
     args = build_parser().parse_args(argv)
@@ -79,6 +114,9 @@ def main(argv=None):
     if not args.no_stdin:
         def read_stdin():
             for line in sys.stdin:
+                if line.strip() == 'state':
+                    say(state_line(board, plant))
+                    continue
                 answer = apply_gripper_command(plant, line)
                 if answer is None:
                     answer = apply_command(board, line)

@@ -2,15 +2,18 @@
 Grasp action tests against the real driver: hedra_driver's driver_node + MockBoard over a pty.
 
 The mock board runs hedra_driver's DC motor plants on motors 0-2 and this package's
-GripperPlant on motor 3 (``MockBoard(plants=[...])``).  Skipped when hedra_driver (its
-driver_node and mock_board) is not importable.
+GripperPlant on motor 3, in a process of its own as a real board is a device of its own
+(``gripper_mock_board``, see ``board_process.py``); the tests read the plant and the board's
+faults through it.  Skipped when hedra_driver (its driver_node and mock_board) is not
+importable.
 """
 
 import threading
 import time
 
 from action_msgs.msg import GoalStatus
-from hedra_gripper.plant import GripperPlant, make_object
+from board_process import BoardProcess
+from hedra_gripper.plant import make_object
 from hedra_msgs.action import Grasp
 from hedra_msgs.msg import GripperState
 import pytest
@@ -24,8 +27,9 @@ from std_srvs.srv import SetBool
 import yaml
 
 driver_node = pytest.importorskip('hedra_driver.driver_node')
-mock_board = pytest.importorskip('hedra_driver.mock_board')
-from hedra_driver.plant import DCMotorPlant  # noqa: E402, I100
+pytest.importorskip('hedra_driver.mock_board')
+
+GOAL_TIMEOUT = 30.0  # s, gripper_node's goal_timeout in this rig (DriverRig)
 
 # The gripper entry as in hedra_driver/config/calibration.yaml; arm actuators held still.
 CALIBRATION = {'schema': 'hedra.calibration/1', 'actuators': {
@@ -42,31 +46,37 @@ CALIBRATION['actuators']['gripper'] = {
 
 
 class DriverRig:
-    """Mock board on a pty, driver_node (configured, active, enabled), gripper_node."""
+    """Mock board process on a pty, driver_node (configured, active, enabled), gripper_node."""
 
     def __init__(self, tmp_path, obj=None):
-        """Start the board and all nodes; enable the motors."""
+        """Start the board and all nodes; enable the motors.  ``obj``: a preset's name."""
         from hedra_gripper.gripper_node import GripperNode
         cal = tmp_path / 'calibration.yaml'
         cal.write_text(yaml.safe_dump(CALIBRATION))
-        self.plant = GripperPlant(obj=obj)
-        self.board = mock_board.MockBoard(
-            plants=[DCMotorPlant() for _ in range(3)] + [self.plant],
-            link=str(tmp_path / 'board'))
-        self.board.start()
+        self.obj = make_object(obj or 'nothing')
+        self.board = BoardProcess(tmp_path / 'board', obj or 'nothing', timeout=TIMEOUT)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         self.driver = driver_node.DriverNode(context=self.context, parameter_overrides=[
             Parameter('port', value=str(tmp_path / 'board')),
             Parameter('calibration_file', value=str(cal)),
             Parameter('connect_timeout', value=5.0),
-            # The board thread shares this process's GIL with the executors: allow for a
-            # loaded CI machine (a real USB board answers within the default 40 ms).
-            Parameter('reply_timeout', value=0.25), Parameter('retries', value=4),
+            # The driver's executor and link reader share this process with the gripper
+            # node and the test: allow for a loaded CI machine (a real USB board answers
+            # within the default 40 ms).  The link's write timeout is max(0.1, reply_timeout)
+            # and pyserial 3.5 raises "Write timeout" after a complete write when the writing
+            # thread was off the CPU that long (seen at 0.25 s on a quiet run).
+            Parameter('reply_timeout', value=0.5), Parameter('retries', value=4),
             Parameter('watchdog_ms', value=1000)])
         self.node = GripperNode(context=self.context, parameter_overrides=[
             Parameter('joint_state_timeout', value=2.0),
-            Parameter('board_status_timeout', value=2.0)])
+            Parameter('board_status_timeout', value=2.0),
+            # The closing command leads the measured aperture by at most 2 x closing_lead
+            # (3 mm), so the jaws close at about lead / feedback delay: a 45 mm close took
+            # 2.3-2.8 s at this rig's usual delay, 9.3 s and more on a loaded host (samples
+            # 0.1-0.3 s apart), against the 10 s default.  The tests check where the jaws
+            # end, not how fast they get there.
+            Parameter('goal_timeout', value=GOAL_TIMEOUT)])
         self.peer = rclpy.create_node('gripper_test_peer', context=self.context)
         self.client = ActionClient(self.peer, Grasp, '/hedra/gripper/grasp')
         self.states = []
@@ -82,7 +92,10 @@ class DriverRig:
         from rclpy.lifecycle import TransitionCallbackReturn
         assert self.driver.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert self.driver.trigger_activate() == TransitionCallbackReturn.SUCCESS
-        self.threads = [threading.Thread(target=e.spin, daemon=True)
+        # Spun until close() says stop: rclpy's Executor.shutdown() does not wait for a spin()
+        # in another thread and destroys its guard condition under it.
+        self._stop = threading.Event()
+        self.threads = [threading.Thread(target=self._spin, args=(e,), daemon=True)
                         for e in (self.driver_executor, self.executor)]
         for t in self.threads:
             t.start()
@@ -94,7 +107,15 @@ class DriverRig:
         assert wait_for(lambda: self.states and self.states[-1].state
                         == GripperState.STATE_OPEN), self.states[-1:]
 
-    def grasp(self, position, max_effort=0.0, timeout=TIMEOUT):
+    def _spin(self, executor):
+        while not self._stop.is_set() and self.context.ok():
+            executor.spin_once(timeout_sec=0.05)
+
+    def aperture(self):
+        """Return the plant's aperture now, m."""
+        return self.board.state()['aperture']
+
+    def grasp(self, position, max_effort=0.0, timeout=GOAL_TIMEOUT + TIMEOUT):
         """Send a goal and wait for (status, result)."""
         future = self.client.send_goal_async(Grasp.Goal(position=position,
                                                         max_effort=max_effort))
@@ -104,15 +125,16 @@ class DriverRig:
         return result.result().status, result.result().result
 
     def close(self):
-        """Tear everything down."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self.driver_executor.shutdown(timeout_sec=2.0)
+        """Tear everything down: the spinning threads end before their nodes go."""
+        self._stop.set()
+        for t in self.threads:
+            t.join(timeout=TIMEOUT)
+        self.executor.shutdown(timeout_sec=TIMEOUT)
+        self.driver_executor.shutdown(timeout_sec=TIMEOUT)
         self.client.destroy()
         for n in (self.peer, self.node, self.driver):
             n.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        for t in self.threads:
-            t.join(timeout=5.0)
         self.board.stop()
 
 
@@ -127,29 +149,30 @@ def test_close_on_nothing_then_open(rig):
     status, res = r.grasp(0.0)
     assert status == GoalStatus.STATUS_SUCCEEDED, res.message
     assert res.reached_goal and not res.stalled and res.position < 0.0025
-    assert r.plant.aperture < 0.003
+    assert r.aperture() < 0.003
     status, res = r.grasp(1.0)
     assert status == GoalStatus.STATUS_SUCCEEDED and res.reached_goal
-    assert r.plant.aperture > 0.043
+    assert r.aperture() > 0.043
 
 
 def test_close_on_ball_stalls_near_its_size(rig):
-    r = rig(make_object('ball'))
+    r = rig('ball')
     status, res = r.grasp(0.0)
     assert status == GoalStatus.STATUS_SUCCEEDED, res.message
     assert res.stalled and not res.reached_goal
-    assert r.plant.obj.radius - 0.008 < res.position < r.plant.obj.radius
+    assert r.obj.radius - 0.008 < res.position < r.obj.radius
     time.sleep(1.0)  # holding through the driver: no board fault latches
-    assert r.board.status().motors[3].faults == 0
-    assert r.plant.can_lift()
+    state = r.board.state()
+    assert state['faults'][3] == 0
+    assert state['can_lift']
 
 
 def test_abort_on_board_fault(rig):
     r = rig()
     future = r.client.send_goal_async(Grasp.Goal(position=0.0, max_effort=0.0))
     assert wait_for(future.done) and future.result().accepted
-    assert wait_for(lambda: r.plant.aperture < 0.040)
-    r.board.driver_fault(3)  # MC33926 status flag on the gripper motor
+    assert wait_for(lambda: r.aperture() < 0.040)
+    r.board.command('driver-fault 3')  # MC33926 status flag on the gripper motor
     result = future.result().get_result_async()
     assert wait_for(result.done)
     assert result.result().status == GoalStatus.STATUS_ABORTED
@@ -161,27 +184,27 @@ def test_cancel_stops_where_it_is(rig):
     r = rig()
     future = r.client.send_goal_async(Grasp.Goal(position=0.0, max_effort=0.0))
     assert wait_for(future.done) and future.result().accepted
-    assert wait_for(lambda: r.plant.aperture < 0.032)
+    assert wait_for(lambda: r.aperture() < 0.032)
     cancel = future.result().cancel_goal_async()
     assert wait_for(cancel.done)
     result = future.result().get_result_async()
     assert wait_for(result.done)
     assert result.result().status == GoalStatus.STATUS_CANCELED
     time.sleep(0.5)
-    stopped = r.plant.aperture
+    stopped = r.aperture()
     time.sleep(0.5)
-    assert abs(r.plant.aperture - stopped) < 0.001
+    assert abs(r.aperture() - stopped) < 0.001
     assert 0.005 < stopped < 0.035
 
 
 def test_max_effort_respected(rig):
-    r = rig(make_object('toy'))
+    r = rig('toy')
     status, res = r.grasp(0.0, 6.0)
     assert status == GoalStatus.STATUS_SUCCEEDED and res.stalled, res.message
     time.sleep(0.5)
     samples = []
     for _ in range(50):
-        samples.append(r.plant.tension)
+        samples.append(r.board.state()['tension'])
         time.sleep(0.01)
     assert sum(samples) / len(samples) <= 1.15 * 6.0
-    assert r.board.status().motors[3].faults == 0
+    assert r.board.state()['faults'][3] == 0
