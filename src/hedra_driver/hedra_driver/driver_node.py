@@ -83,10 +83,17 @@ def spin(executor: Executor, context=None) -> None:
     Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
 
     In steps of ``spin_once``: the EventsExecutor's own ``spin()`` of this rclpy (7.1.6)
-    busy-waits at 100 % CPU without ever running a timer, and ignores SIGINT.
+    busy-waits at 100 % CPU without ever running a timer, and ignores SIGINT. A callback
+    that fails because the context shut down under it (a timer publishing just after
+    SIGTERM) ends the spin like the shutdown itself; any other failure is raised.
     """
     while rclpy.ok(context=context):
-        executor.spin_once(timeout_sec=0.1)
+        try:
+            executor.spin_once(timeout_sec=0.1)
+        except Exception:  # noqa: B902 - decided by the context's state just below
+            if rclpy.ok(context=context):
+                raise
+            return
 
 
 def _float_param(default, lo, hi, description):

@@ -29,6 +29,8 @@ The host numbers requests 1 ... 255 and skips 0 (the SEQ of the board's boot HEL
 """
 
 from collections import deque, OrderedDict
+import os
+import select
 import threading
 import time
 from typing import Callable, Deque, List, Optional, Tuple
@@ -43,6 +45,37 @@ CONNECTED = 'CONNECTED'
 READ_TIMEOUT = 0.05  # the reader thread's read timeout, s (a stop also cancels the read)
 READ_BATCH = 16  # a read shorter than this waits READ_NAP for the rest of the frame
 READ_NAP = 0.0005  # s
+
+
+def write_all(port, data: bytes, timeout: float) -> None:
+    """
+    Write every byte of ``data`` to ``port`` within ``timeout`` s, else raise a timeout.
+
+    pyserial 3.5's ``Serial.write`` raises 'Write timeout' when its deadline has passed
+    after an ``os.write`` that wrote every byte, i.e. whenever the writing thread was off
+    the CPU that long: on a loaded host, a link lost for nothing. A port with a file
+    descriptor is written here instead, so that a timeout means bytes were really left
+    unwritten; other ports (test doubles) get their own ``write``.
+    """
+    try:
+        fd = port.fileno()
+    except (AttributeError, OSError, ValueError):
+        port.write(data)
+        return
+    view = memoryview(data)
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            view = view[os.write(fd, view):]
+        except (BlockingIOError, InterruptedError):
+            pass
+        if not view:
+            return
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            raise serial.SerialTimeoutException(
+                f'write timeout: {len(data) - len(view)} of {len(data)} bytes written')
+        select.select([], [fd], [], left)
 
 
 class LinkError(Exception):
@@ -98,6 +131,7 @@ class SerialLink:
         self.protocol_version = protocol_version
         self.serial_factory = serial_factory
         self.clock = clock
+        self.write_timeout = max(0.1, self.timeout)  # s for one frame to leave the host
         self.ser = None
         self.state = DISCONNECTED
         self.parser = p.FrameParser()
@@ -158,7 +192,7 @@ class SerialLink:
                 return False
             try:
                 self.ser = self.serial_factory(self.port, self.baud, timeout=READ_TIMEOUT,
-                                               write_timeout=max(0.1, self.timeout))
+                                               write_timeout=self.write_timeout)
             except (serial.SerialException, OSError, ValueError) as exc:
                 self._failed(f'cannot open {self.port}: {exc}')
                 return False
@@ -473,7 +507,7 @@ class SerialLink:
             self._pending[seq] = entry
         wire = p.encode_frame(msg.TYPE, seq, payload)
         try:
-            self.ser.write(wire)
+            write_all(self.ser, wire, self.write_timeout)
         except (serial.SerialException, OSError, AttributeError) as exc:
             raise LinkLost(f'write failed: {exc}') from exc
         if self.on_write is not None:

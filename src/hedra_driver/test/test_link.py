@@ -233,3 +233,54 @@ def test_a_reader_failure_on_a_frame_is_a_link_loss(board, monkeypatch):
 def struct_error(message):
     import struct
     return struct.error(message)
+
+
+def _pty_port(write_timeout):
+    """Return (pyserial port on a pty's slave end, master fd)."""
+    import os
+    import pty
+    import serial
+    master, slave = pty.openpty()
+    port = serial.Serial(os.ttyname(slave), 115200, timeout=0.05, write_timeout=write_timeout)
+    os.close(slave)
+    return port, master
+
+
+def test_write_all_does_not_time_out_after_writing_everything():
+    """
+    A frame written in full is not a timeout, however late the writer got back the CPU.
+
+    pyserial's own write raises 'Write timeout' once its deadline has passed even after an
+    os.write that wrote every byte (here: a deadline that has passed at once), which made
+    the link drop on a loaded host.
+    """
+    import os
+    from hedra_driver.link import write_all
+    port, master = _pty_port(write_timeout=1e-9)
+    try:
+        frame = p.encode_frame(p.SET_TARGETS, 1, p.SetTargets((1, 2, 3, 4)).pack())
+        write_all(port, frame, 1e-9)
+        got = b''
+        deadline = time.monotonic() + 2.0
+        while len(got) < len(frame) and time.monotonic() < deadline:
+            got += os.read(master, 4096)
+        assert got == frame
+    finally:
+        port.close()
+        os.close(master)
+
+
+def test_write_all_times_out_when_bytes_stay_unwritten():
+    import os
+    import serial
+    from hedra_driver.link import write_all
+    port, master = _pty_port(write_timeout=0.2)
+    try:
+        data = bytes(1 << 20)  # far more than a pty buffers, and nobody reads the master
+        t0 = time.monotonic()
+        with pytest.raises(serial.SerialTimeoutException, match='bytes written'):
+            write_all(port, data, 0.2)
+        assert 0.15 < time.monotonic() - t0 < 2.0
+    finally:
+        port.close()
+        os.close(master)
