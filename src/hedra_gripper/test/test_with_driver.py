@@ -63,9 +63,7 @@ class DriverRig:
             Parameter('connect_timeout', value=5.0),
             # The driver's executor and link reader share this process with the gripper
             # node and the test: allow for a loaded CI machine (a real USB board answers
-            # within the default 40 ms).  The link's write timeout is max(0.1, reply_timeout)
-            # and pyserial 3.5 raises "Write timeout" after a complete write when the writing
-            # thread was off the CPU that long (seen at 0.25 s on a quiet run).
+            # within the default 40 ms).
             Parameter('reply_timeout', value=0.5), Parameter('retries', value=4),
             Parameter('watchdog_ms', value=1000)])
         self.node = GripperNode(context=self.context, parameter_overrides=[
