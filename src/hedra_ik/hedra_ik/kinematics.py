@@ -225,15 +225,21 @@ def _chain_steps(powers):
 
 def _position_terms(model, quat):
     """
-    Return (a, b, powers, steps) with ee position = (1 - c) a + b for joint rotation ``quat``.
+    Return (a, b, powers, steps): ee position = (1 - c) a + b for joint rotation ``quat``.
 
+    ``a`` and ``b`` are 3 plain floats each (cheaper than numpy for three numbers);
     ``steps`` are the body origins for unit spacing (:func:`_chain_steps`).
     """
     powers = rotation_powers(quat, model.n_bodies)
     steps = _chain_steps(powers)
-    a = steps[-1] * model.spacing
-    b = powers[-1][:, 2] * model.h
+    a = [v * model.spacing for v in steps[-1].tolist()]
+    b = [v * model.h for v in powers[-1][:, 2].tolist()]
     return a, b, powers, steps
+
+
+def _ee_point(a, b, c):
+    """Return the end-effector position ``(1 - c) a + b`` (3 floats)."""
+    return [(1.0 - c) * ai + bi for ai, bi in zip(a, b)]
 
 
 @dataclass
@@ -331,16 +337,12 @@ def fit_pose(model, position, goal):
     quat = (axis[0] * sh, axis[1] * sh, axis[2] * sh, math.cos(half))
     quat, reasons = _limit_quat(model, quat)
     quat = snap_straight(model, quat)
-    powers = rotation_powers(quat, model.n_bodies)
-    steps = _chain_steps(powers)
-    # ee position = (1 - c) a + b, in plain floats (three numbers: cheaper than numpy)
-    a = [v * model.spacing for v in steps[-1].tolist()]
-    b = [v * model.h for v in powers[-1][:, 2].tolist()]
+    a, b, powers, steps = _position_terms(model, quat)
     position = [float(v) for v in position]
     c, reason = _fit_contraction(model, a, b, position)
     if reason:
         reasons.append(reason)
-    ee = [(1.0 - c) * ai + bi for ai, bi in zip(a, b)]
+    ee = _ee_point(a, b, c)
     config = configuration(model, quat, c, powers, steps, ee)
     pos_err = math.dist(ee, position)
     axis_j, angle_j = quat_axis_angle(quat)
@@ -397,19 +399,21 @@ def fit_position(model, position):
         elif values[i] * values[i + 1] < 0.0:
             candidates.append(brentq(cross_scalar, grid[i], grid[i + 1], xtol=1e-15))
     best = None
+    goal = [gx, gy, gz]
     for alpha in candidates:
         rot = joint_quat(alpha * n_j, direction, 0.0, n_j)
         a, b = _position_terms(model, rot)[:2]
-        c, reason = _fit_contraction(model, a, b, np.asarray(position, dtype=float))
-        err = float(np.linalg.norm((1.0 - c) * a + b - position))
+        c, reason = _fit_contraction(model, a, b, goal)
+        err = math.dist(_ee_point(a, b, c), goal)
         if best is None or err < best[0] - 1e-15:
             best = (err, rot, c, reason)
     err, rot, c, reason = best
     rot = snap_straight(model, rot)
-    a, b = _position_terms(model, rot)[:2]
-    c, reason = _fit_contraction(model, a, b, np.asarray(position, dtype=float))
-    config = configuration(model, rot, c)
-    err = float(np.linalg.norm(config.ee_position - position))
+    a, b, powers, steps = _position_terms(model, rot)
+    c, reason = _fit_contraction(model, a, b, goal)
+    ee = _ee_point(a, b, c)
+    config = configuration(model, rot, c, powers, steps, ee)
+    err = math.dist(ee, goal)
     reasons = [reason] if reason else []
     ok = err <= model.tolerances['position']
     if not ok:

@@ -171,6 +171,19 @@ def _vector(values, size, what):
     return arr, ''
 
 
+def _unit_quaternion(floats):
+    """
+    Return (unit quaternion as 4 floats, its norm).
+
+    The quaternion is None when its norm is more than 1e-3 away from 1.
+    """
+    x, y, z, w = floats
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if abs(norm - 1.0) > 1e-3:
+        return None, norm
+    return [x / norm, y / norm, z / norm, w / norm], norm
+
+
 def normalise_quaternion(quat):
     """Return (unit quaternion, error message); within 1e-3 of unit norm is normalised."""
     floats = _finite_floats(quat, 4)
@@ -179,11 +192,10 @@ def normalise_quaternion(quat):
         if err:
             return None, err
         floats = arr.tolist()
-    x, y, z, w = floats
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if abs(norm - 1.0) > 1e-3:
+    unit, norm = _unit_quaternion(floats)
+    if unit is None:
         return None, f'quaternion norm {norm:.6g} is not within 1e-3 of 1'
-    return np.array([x / norm, y / norm, z / norm, w / norm]), ''
+    return np.array(unit), ''
 
 
 def _goal_floats(frame_id, position, orientation_xyzw):
@@ -193,11 +205,8 @@ def _goal_floats(frame_id, position, orientation_xyzw):
     pos, quat = _finite_floats(position, 3), _finite_floats(orientation_xyzw, 4)
     if pos is None or quat is None:
         return None
-    x, y, z, w = quat
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if abs(norm - 1.0) > 1e-3:
-        return None
-    return pos, [x / norm, y / norm, z / norm, w / norm]
+    unit, _ = _unit_quaternion(quat)
+    return None if unit is None else (pos, unit)
 
 
 def check_goal(frame_id, position, orientation_xyzw=None):
