@@ -297,16 +297,16 @@ def _result(q, lam, iterations, err, state, solve_state, q_free, lower, upper, m
     lifts those cables off the bound is then one step away instead of one line search per
     cable. ``masks`` are the (low, up) arrays of ``solve_state`` if the caller has them.
     """
-    if solve_state is not None and state.tobytes() != solve_state.tobytes():
+    keep = solve_state is not None  # keep the solving piece as the next start
+    if keep and state.tobytes() != solve_state.tobytes():
         moved = state != solve_state
         gap = np.minimum(np.abs(q_free - lower), np.abs(q_free - upper))[moved]
-        if not np.all(gap <= 1e-9 * (1.0 + np.maximum(np.abs(lower), np.abs(upper))[moved])):
-            return DualResult(q, lam, iterations, err, state == 1, state == 2)
-    elif solve_state is None:
+        keep = bool(np.all(gap <= 1e-9 * (1.0 + np.maximum(np.abs(lower),
+                                                           np.abs(upper))[moved])))
+    if not keep:
         return DualResult(q, lam, iterations, err, state == 1, state == 2)
-    if masks is None:
-        masks = (solve_state == 1, solve_state == 2)
-    return DualResult(q, lam, iterations, err, masks[0], masks[1])
+    low, up = masks if masks is not None else (solve_state == 1, solve_state == 2)
+    return DualResult(q, lam, iterations, err, low, up)
 
 
 def _piece_solution(ops, state, hinv, b_eq, lower, upper, reg, masks=None):
@@ -378,7 +378,7 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
     # factorisation at hand) to the exact maximum, where a bound cable takes its place;
     # then solve the new square piece. Anything else goes to the Newton steps below.
     pivots = 0
-    for pivots in range(max_pivots if piece is not None else 0):
+    while piece is not None and pivots < max_pivots:
         if err <= tol or singular or int((solve_state == 0).sum()) != ops.n:
             break
         moved = state != solve_state
@@ -411,8 +411,7 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
             break
         singular, solve, solve_state, solve_key, lam = False, solve_b, basis, key, lam_b
         g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper)
-    else:
-        pivots = max_pivots if piece is not None else 0
+        pivots += 1
     for it in range(max_iter):
         if err <= tol:
             return _result(q, lam, pivots + it, err, state, solve_state, q_free, lower,
@@ -442,37 +441,29 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         # raises the dual enough (Armijo): several bounds may change at once. Otherwise,
         # and always for a singular piece (its shifted step is far too long for a full
         # step), go to the exact maximum on the line.
-        q_t = None
-        if singular:
-            state_new = None
-        else:
+        full = not singular
+        if full:
             g_new = g + s_dir
-            q_new = g_new * hinv
-            state_new = _state(q_new, lower, upper)
+            state_new = _state(g_new * hinv, lower, upper)
             if state_new.tobytes() != key:
-                q_t = np.minimum(np.maximum(q_new, lower), upper)
+                q_t = np.minimum(np.maximum(g_new * hinv, lower), upper)
                 slope = float(res @ step)
                 theta = _dual_value(lam, b_eq, h_diag, q, g)
                 theta_t = _dual_value(lam + step, b_eq, h_diag, q_t, g_new)
                 # a full step onto a singular piece would be followed by one line search
                 # per cable it clamped: take the exact maximum on this line instead
-                if not theta_t >= theta + 1e-4 * slope or _singular(state_new == 0, ops.n):
-                    state_new = q_t = None
-        if state_new is None:
+                full = theta_t >= theta + 1e-4 * slope and not _singular(state_new == 0, ops.n)
+        t = 1.0
+        if not full:
             slope = float(res @ step)
             if not math.isfinite(slope) or slope <= 0.0:
                 return None
             t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
             if t is None or t <= 0.0:
                 return None  # unbounded dual: no taut equilibrium (proxsuite says why)
-            step = t * step
-            g_new = g + t * s_dir
-            q_new = g_new * hinv
-            state_new = _state(q_new, lower, upper)
-        lam, g, q_free, state = lam + step, g_new, q_new, state_new
-        q = np.minimum(np.maximum(q_free, lower), upper) if q_t is None else q_t
-        res = b_eq - ops.matvec(q)
-        err = float(np.abs(res).max())
+        lam = lam + t * step
+        g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper,
+                                                  g + t * s_dir)
     if err <= tol:
         return _result(q, lam, pivots + max_iter, err, state, solve_state, q_free, lower,
                        upper)
