@@ -323,25 +323,20 @@ class SerialLink:
         while not stop.is_set():
             try:
                 data = ser.read(max(1, ser.in_waiting))
+                if data and len(data) < READ_BATCH and not stop.is_set():
+                    # At the line's pace a read returns a byte or two: without a pause this
+                    # thread would wake (and take the GIL) for every byte, starving the
+                    # executor and any board simulated in this process. A short nap lets
+                    # the rest of the frame arrive (a few bytes at 115200 baud).
+                    stop.wait(READ_NAP)
+                    if ser.in_waiting:
+                        data += ser.read(ser.in_waiting)
             except Exception as exc:  # noqa: B902 - any failure of the port is a link loss
                 if not stop.is_set():
                     self._set_fault(f'read failed: {exc}')
                 return
             if not data or stop.is_set():
                 continue
-            if len(data) < READ_BATCH:
-                # At the line's pace a read returns a byte or two: without a pause this
-                # thread would wake (and take the GIL) for every byte, starving the
-                # executor and any board simulated in this process. A short nap lets the
-                # rest of the frame arrive (a few bytes at 115200 baud).
-                stop.wait(READ_NAP)
-                try:
-                    more = ser.read(ser.in_waiting) if ser.in_waiting else b''
-                except Exception as exc:  # noqa: B902 - any failure of the port is a link loss
-                    if not stop.is_set():
-                        self._set_fault(f'read failed: {exc}')
-                    return
-                data += more
             now = self.clock()
             with self._lock:
                 if self._fault is not None:
