@@ -16,7 +16,8 @@ convergence (e.g. no taut equilibrium: the dual is then unbounded) returns None 
 caller falls back to proxsuite.
 
 Three interchangeable linear-algebra backends share one interface (``matvec``, ``rmatvec``,
-``factor(weights, reg)`` returning a solve function that raises on a singular matrix):
+``column(i)``, ``factor(weights, reg)`` returning a solve function that raises on a
+singular matrix):
 
 - :class:`DenseOps` for small models,
 - :class:`BandedOps` for the body-chain structure without clustered routes: the normal
@@ -48,6 +49,10 @@ class DenseOps:
     def rmatvec(self, lam):
         """Return ``A^T lam``."""
         return lam @ self.amat
+
+    def column(self, i):
+        """Return column ``i`` of ``A``."""
+        return self.amat[:, i]
 
     def factor(self, weights, reg):
         """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
@@ -90,6 +95,10 @@ class SparseOps:
         """Return ``A^T lam``."""
         return self.amat_t @ lam
 
+    def column(self, i):
+        """Return column ``i`` of ``A``."""
+        return self.amat_t[i].toarray().ravel()
+
     def factor(self, weights, reg):
         """Return a solve function of ``M + reg mean(diag M) I``, ``M = A diag(w) A^T``."""
         scaled = self.amat.multiply(weights[None, :]).tocsr()
@@ -131,6 +140,15 @@ class BandedOps:
         lj = lam.reshape(self.nj, 6, 1)
         out = np.matmul(self.vb, lj)[:, :, 0]
         out[1:] += np.matmul(self.va[1:], lj[:-1])[:, :, 0]
+        return out.reshape(-1)
+
+    def column(self, i):
+        """Return column ``i`` of ``A`` (cable ``c`` of joint ``j``: ``i = j nc + c``)."""
+        j, c = divmod(i, self.nc)
+        out = np.zeros((self.nj, 6))
+        out[j] = self.vb[j, c]
+        if j > 0:
+            out[j - 1] = self.va[j, c]
         return out.reshape(-1)
 
     def factor(self, weights, reg):
@@ -181,65 +199,41 @@ class DualResult:
         self.low, self.up = low, up  # cables at their lower / upper bound
 
 
-def _line_maximum(a, c, s, lower, upper, slope0, clipped=None):
+def _line_maximum(a, c, s, lower, upper, slope0):
     """
     Return the exact maximiser ``t >= 0`` of the dual along a direction, or None (unbounded).
 
     Along ``lam + t d`` the cables' unclipped force densities are ``a + t c`` and the
     directional derivative is ``phi'(t) = d^T b - s^T clip(a + t c, lower, upper)`` with
-    ``s = A^T d``: piecewise linear and non-increasing, with kinks only where a cable
-    crosses one of its (finite) bounds. A singular piece's step ends before the first such
-    event, so ``phi'`` is evaluated there first; otherwise :func:`_walk_events` finds the
-    root. ``clipped`` is ``clip(a, lower, upper)`` if the caller has it.
+    ``s = A^T d`` and ``c = s / h``: piecewise linear and non-increasing. A moving cable is
+    free between the times it crosses its two (finite) bounds and adds ``-s_i c_i`` to the
+    slope of ``phi'`` there, so the events are the crossing times, clipped at 0 (a cable
+    free at ``t = 0`` enters there). They are sorted once and walked in plain floats until
+    ``phi'`` drops to 0: the root is usually within the first few events (before the first
+    one for a singular piece's step), so this costs a fixed ~15 numpy calls.
     """
-    moving = c != 0.0
-    c_safe = c + ~moving  # no division by zero; those cables' events are dropped
-    t_lo = (lower - a) / c_safe
-    t_up = (upper - a) / c_safe
-    times = np.concatenate((t_lo, t_up))
-    times = times[np.concatenate((moving, moving)) & (times > 0.0)]
-    if not len(times):
-        return None  # phi' stays at slope0 > 0: the dual grows without bound
-    if clipped is None:
-        clipped = np.minimum(np.maximum(a, lower), upper)
-    t1 = times.min()
-    v1 = slope0 + s @ (clipped - np.minimum(np.maximum(a + t1 * c, lower), upper))
-    if v1 <= 0.0:
-        return _root(0.0, slope0, t1, v1)
-    return _walk_events(moving, t_lo, t_up, s * c, slope0)
-
-
-def _walk_events(moving, t_lo, t_up, sc, slope0):
-    """
-    Return the root of ``phi'`` by walking its sorted events, or None (unbounded).
-
-    A moving cable is free on ``[t_in, t_out]`` (its entry and exit times, clipped at 0)
-    and adds ``-s_i c_i`` to the slope of ``phi'`` there; the root is found on the first
-    segment where the accumulated ``phi'`` drops to 0. O(E log E) for E events.
-    """
-    t_in = np.maximum(np.minimum(t_lo, t_up), 0.0)
-    t_out = np.maximum(t_lo, t_up)
-    inside = moving & (t_out > t_in)
-    t_in, t_out, sc = t_in[inside], t_out[inside], sc[inside]
-    times = np.concatenate((t_in, t_out))
-    delta = np.concatenate((-sc, sc))  # slope change of phi' at each event
-    order = np.argsort(times, kind='stable')
-    times, delta = times[order], delta[order]
-    keep = times < np.inf
-    times, delta = times[keep], delta[keep]
-    if not len(times):
-        return None
-    # No cable is free before the first event (those free at t = 0 have their event at 0),
-    # so phi' = slope0 > 0 there; values[k] = phi'(times[k]).
-    slopes = np.cumsum(delta)  # slope of phi' after each event
-    widths = np.diff(times)
-    values = slope0 + np.concatenate(([0.0], np.cumsum(slopes[:-1] * widths)))
-    below = np.flatnonzero(values <= 0.0)
-    if len(below):
-        k = below[0]
-        return _root(times[k - 1], values[k - 1], times[k], values[k])
-    # After the last event every moving cable is clamped again (both bounds are finite),
-    # so phi' stays at values[-1] > 0: the dual grows without bound along the line.
+    both = np.concatenate((c, c))
+    moving = both != 0.0
+    times = np.full(len(both), np.inf)  # cables the direction does not move: no event
+    np.divide(np.concatenate((lower - a, upper - a)), both, out=times, where=moving)
+    np.maximum(times, 0.0, out=times)
+    # at a cable's lower-bound time phi' gains slope -s|c| (entering if c > 0, else
+    # leaving, where the slope it added is given back), the opposite at the upper one
+    gain = s * np.abs(c)
+    order = np.argsort(times)
+    events = zip(times[order].tolist(), np.concatenate((-gain, gain))[order].tolist())
+    t0, v0, slope = 0.0, slope0, 0.0
+    for t, change in events:
+        if t == math.inf:
+            break
+        if t > t0:
+            v = v0 + slope * (t - t0)
+            if v <= 0.0:
+                return _root(t0, v0, t, v)
+            t0, v0 = t, v
+        slope += change
+    # after the last event every moving cable is clamped again (both bounds are finite):
+    # phi' stays at v0 > 0 and the dual grows without bound along the line
     return None
 
 
@@ -386,21 +380,19 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
             break  # refinement, or a bound cable to free: Newton steps
         beyond = np.maximum(lower - q_free, q_free - upper) * moved
         i = int(beyond.argmax())
-        unit = np.zeros(len(h_diag))
-        unit[i] = 1.0
-        step = solve(ops.matvec(unit))  # A_F^-T e_i up to scale: moves cable i alone
+        step = solve(ops.column(i))  # A_F^-T e_i up to scale: moves cable i alone
         if state[i] == 1:
             step = -step
         s_dir = ops.rmatvec(step)
         slope = float(res @ step)
         if not slope > 0.0:
             break
-        t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
+        t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope)
         if t is None or t <= 0.0:
             return None  # unbounded dual: no taut equilibrium (proxsuite says why)
         lam = lam + t * step
-        g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper,
-                                                  g + t * s_dir)
+        g = g + t * s_dir
+        state = _state(g * hinv, lower, upper)  # the new basis is all the step decides
         basis = solve_state.copy()
         basis[i] = state[i]
         basis[(basis != 0) & (state == 0)] = 0  # the cables the step freed
@@ -408,6 +400,7 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
         singular_b, solve_b, lam_b = _piece_solution(ops, basis, hinv, b_eq, lower, upper,
                                                      reg)
         if lam_b is None or singular_b:
+            g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper, g)
             break
         singular, solve, solve_state, solve_key, lam = False, solve_b, basis, key, lam_b
         g, q_free, state, q, res, err = _evaluate(ops, lam, hinv, b_eq, lower, upper)
@@ -458,7 +451,7 @@ def solve_dual(ops, h_diag, b_eq, lower, upper, lam, tol, max_iter=150, reg=1e-1
             slope = float(res @ step)
             if not math.isfinite(slope) or slope <= 0.0:
                 return None
-            t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope, q)
+            t = _line_maximum(q_free, s_dir * hinv, s_dir, lower, upper, slope)
             if t is None or t <= 0.0:
                 return None  # unbounded dual: no taut equilibrium (proxsuite says why)
         lam = lam + t * step

@@ -89,6 +89,11 @@ def test_banded_and_sparse_backends_equal_dense():
         assert np.allclose(ops.matvec(q), dense.matvec(q), atol=1e-12)
         assert np.allclose(ops.rmatvec(lam), dense.rmatvec(lam), atol=1e-12)
         assert np.allclose(ops.factor(w, 0.0)(r), ref, rtol=1e-8, atol=1e-10)
+    for i in (0, 7, solver.statics.m // 2, solver.statics.m - 1):
+        unit = np.zeros(solver.statics.m)
+        unit[i] = 1.0
+        for ops in (dense, banded, sparse_ops):
+            assert np.array_equal(ops.column(i), dense.matvec(unit))
 
 
 def test_no_taut_equilibrium_is_not_returned():
