@@ -4,11 +4,20 @@
     hedra-bringup --hardware sim  --profile paper_sim --enable   # MuJoCo robot
     hedra-bringup --hardware mock --profile prototype            # hedra-mock-board
     hedra-bringup --hardware real --profile prototype --port /dev/ttyACM0 --home --enable
+    hedra-bringup --hardware mock --profile prototype --executor events
 
-Starts ik_node, driver_node (configured and activated) and gripper_node on one
-multi-threaded executor (:class:`hedra_bringup.graph.HedraGraph`), and the mock or simulated
-board as a child process when asked.  Runs until SIGINT (Ctrl-C) or SIGTERM, then disables
-the motors, closes the port, and stops and reaps the board.
+Starts ik_node, driver_node (configured and activated) and gripper_node in one process
+(:class:`hedra_bringup.graph.HedraGraph`): by default on one multi-threaded executor;
+``--executor handover`` on one that waits until a worker has taken each callback (see
+:class:`hedra_bringup.graph.HandOverExecutor`); ``--executor events`` (or ``single``) puts
+ik_node and driver_node, the goal -> SET_TARGETS path, on rclpy's EventsExecutor
+(SingleThreadedExecutor) in a thread of their own and gripper_node on a handover one.
+``--set NODE.PARAMETER=VALUE`` (repeatable; the value is read as YAML: ``2.0``, ``true``, a
+string) overrides one parameter of the profile, e.g.
+``--set ik_node.profile=src/hedra_ik/config/prototype_force_density.yaml`` for the
+force-density IK on the prototype.  Starts the mock or simulated board as a child process
+when asked.  Runs until SIGINT (Ctrl-C) or SIGTERM, then disables the motors, closes the
+port, and stops and reaps the board.
 
 Exit codes: 0 after a clean stop on a signal; 1 when the graph fails to start (no board,
 handshake failed, enable refused) or the board process dies while running; 2 for a bad
@@ -20,7 +29,8 @@ import signal
 import sys
 import threading
 
-from hedra_bringup.config import HARDWARE, ProfileError
+from hedra_bringup.config import EXECUTORS, HARDWARE, NODES, ProfileError
+import yaml
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
@@ -41,7 +51,44 @@ def build_parser():
     ap.add_argument('--enable', action='store_true',
                     help='enable the motors once the driver is active (after --home)')
     ap.add_argument('--log-dir', default=None, help='directory for the board log')
+    ap.add_argument('--executor', default='multi', choices=EXECUTORS,
+                    help='multi: every node on rclpy\'s MultiThreadedExecutor (default); '
+                         'handover: every node on a MultiThreadedExecutor that waits until '
+                         'a worker took each callback (no busy hand-out loop); events or '
+                         'single: ik_node and driver_node on rclpy\'s EventsExecutor or '
+                         'SingleThreadedExecutor in a thread of their own, gripper_node on '
+                         'the handover one')
+    ap.add_argument('--set', action='append', default=[], type=override,
+                    metavar='NODE.PARAMETER=VALUE',
+                    help='override one profile parameter (repeatable), e.g. '
+                         'driver_node.cycle_rate=200.0; VALUE is read as YAML')
     return ap
+
+
+def override(text):
+    """Parse ``NODE.PARAMETER=VALUE`` into (node, parameter, value) for ``--set``."""
+    name, sep, raw = text.partition('=')
+    node, dot, parameter = name.strip().partition('.')
+    if not sep or not dot or not parameter:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected NODE.PARAMETER=VALUE')
+    if node not in NODES:
+        raise argparse.ArgumentTypeError(f'{text!r}: node must be one of {", ".join(NODES)}')
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ''
+    except yaml.YAMLError as exc:
+        raise argparse.ArgumentTypeError(f'{text!r}: value is not YAML: {exc}') from None
+    if isinstance(value, (dict, type(None))):
+        raise argparse.ArgumentTypeError(f'{text!r}: value must be a number, boolean, '
+                                         'string or list')
+    return node, parameter, value
+
+
+def overrides_of(sets):
+    """Return ``--set`` items as HedraGraph's ``{node: {parameter: value}}``."""
+    out = {}
+    for node, parameter, value in sets:
+        out.setdefault(node, {})[parameter] = value
+    return out
 
 
 def main(argv=None):
@@ -55,7 +102,8 @@ def main(argv=None):
         from hedra_bringup.graph import GraphError, HedraGraph
         try:
             graph = HedraGraph(args.profile, args.hardware, port=args.port, baud=args.baud,
-                               enable=False, log_dir=args.log_dir)
+                               enable=False, log_dir=args.log_dir, executor=args.executor,
+                               overrides=overrides_of(args.set))
         except ProfileError as exc:
             print(f'hedra-bringup: invalid profile: {exc}', file=sys.stderr)
             return EXIT_USAGE
@@ -73,8 +121,8 @@ def main(argv=None):
             graph.stop()
             return EXIT_FAILURE
         print(f'hedra-bringup: running profile {graph.profile_name} on {args.hardware} '
-              f'board {graph.port} (motors {"enabled" if args.enable else "disabled"}); '
-              'Ctrl-C stops', flush=True)
+              f'board {graph.port} (motors {"enabled" if args.enable else "disabled"}, '
+              f'executor {args.executor}); Ctrl-C stops', flush=True)
         code = EXIT_OK
         try:
             while not stop.wait(0.2):

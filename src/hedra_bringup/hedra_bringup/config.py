@@ -15,6 +15,7 @@ import yaml
 NODES = ('ik_node', 'driver_node', 'gripper_node')
 PROFILES = ('paper_sim', 'prototype')
 HARDWARE = ('real', 'mock', 'sim')
+EXECUTORS = ('multi', 'handover', 'events', 'single')  # HedraGraph's choices (graph.py)
 
 
 class ProfileError(ValueError):

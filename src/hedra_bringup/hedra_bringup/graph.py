@@ -1,14 +1,24 @@
 """
-The HEDRA graph in one process: ik_node, driver_node and gripper_node on one executor.
+The HEDRA graph in one process: ik_node, driver_node and gripper_node.
 
 :class:`HedraGraph` reads a bringup profile (``config/<profile>.yaml``), starts the mock or
 simulated board as a child process when asked (:mod:`hedra_bringup.boards`), creates the
 three nodes in its own rclpy context with the profile as their ``--params-file`` (port,
-baud and calibration overridden), spins them on a :class:`MultiThreadedExecutor` in a
-background thread, drives the driver's lifecycle (configure: open the port and handshake;
+baud and calibration overridden; ``overrides`` set any other parameter), spins them in
+background threads, drives the driver's lifecycle (configure: open the port and handshake;
 activate) and enables the motors through ``/driver_node/enable`` when asked.
 :meth:`HedraGraph.stop` disables the motors, closes the port (driver shutdown transition),
 destroys the nodes and stops and reaps the board.
+
+Executors (``executor``):
+
+- ``multi`` (the default): every node on one :class:`MultiThreadedExecutor`.
+- ``events``: the command path, ik_node and driver_node, on
+  rclpy.experimental.EventsExecutor stepped with ``spin_once`` in a thread of its own (its
+  ``spin()`` in rclpy 7.1.6 busy-waits and runs no timers); gripper_node (its grasp action
+  executes in a blocking loop) and the extra nodes stay on a :class:`MultiThreadedExecutor`.
+- ``single``: the same split with rclpy's :class:`SingleThreadedExecutor` for the command
+  path.
 """
 
 import os
@@ -16,19 +26,58 @@ import tempfile
 import threading
 import time
 
-from hedra_driver.driver_node import DriverNode
+from hedra_driver.driver_node import DriverNode, make_executor
 from hedra_gripper.gripper_node import GripperNode
 from hedra_ik.ik_node import IKNode
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import (ConditionReachedException, ExternalShutdownException,
+                             MultiThreadedExecutor, ShutdownException, TimeoutException)
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool, Trigger
 
 from hedra_bringup.boards import BoardProcess
-from hedra_bringup.config import (driver_calibration, HARDWARE, load_parameters,
-                                  profile_path, ProfileError)
+from hedra_bringup.config import (driver_calibration, EXECUTORS, HARDWARE, load_parameters,
+                                  NODES, profile_path, ProfileError)
+
+COMMAND_PATH = ('ik_node', 'driver_node')  # on their own executor unless executor='multi'
+
+
+class HandOverExecutor(MultiThreadedExecutor):
+    """
+    A :class:`MultiThreadedExecutor` that waits until a worker has taken what it handed out.
+
+    rclpy 7.1's MultiThreadedExecutor hands a ready entity to its thread pool and waits
+    again at once.  Until a worker begins that callback, its mutually exclusive callback
+    group still looks free, so a second ready entity of the group (gripper_node's joint
+    state and board status subscriptions, its two timers) is handed out too; its handler
+    finds the group busy, triggers the executor's guard condition and the loop rebuilds
+    its wait set for it again, and again: one core at 100 % holding the GIL while the
+    workers (and every other thread of the process) wait for it.  Here each hand-out waits
+    (up to ``HAND_OVER_TIMEOUT``, sleeping 0.1 ms steps, the GIL released) until the worker
+    has taken the entity or the handler is done.
+    """
+
+    HAND_OVER_TIMEOUT = 0.01
+
+    def _spin_once_impl(self, timeout_sec=None, wait_condition=lambda: False):
+        try:
+            handler, entity, _ = self.wait_for_ready_callbacks(timeout_sec, None,
+                                                               wait_condition)
+        except (ExternalShutdownException, ShutdownException, TimeoutException,
+                ConditionReachedException):
+            return
+        self._executor.submit(handler)
+        self._futures.append(handler)
+        for future in self._futures[:]:
+            if future.done():
+                self._futures.remove(future)
+                future.result()  # raise any exceptions
+        deadline = time.monotonic() + self.HAND_OVER_TIMEOUT
+        while (entity is not None and entity._executor_event and not handler.done() and
+               time.monotonic() < deadline):  # entity None: a task (create_task) resumed
+            time.sleep(0.0001)
 
 
 class GraphError(RuntimeError):
@@ -39,7 +88,8 @@ class HedraGraph:
     """ik_node + driver_node + gripper_node (+ a board child process) in one process."""
 
     def __init__(self, profile='paper_sim', hardware='sim', port=None, baud=None,
-                 enable=False, board_args=(), log_dir=None, threads=4, extra_nodes=()):
+                 enable=False, board_args=(), log_dir=None, threads=4, extra_nodes=(),
+                 executor='multi', overrides=None):
         """
         Describe the graph (nothing runs before :meth:`start`).
 
@@ -51,32 +101,55 @@ class HedraGraph:
         :param enable: enable the motors once the driver is active
         :param board_args: extra arguments of the board process
         :param log_dir: where the board writes its log (default: a temporary directory)
-        :param threads: executor threads
-        :param extra_nodes: callables ``f(context) -> Node`` added to the executor
-        :raises ProfileError: on an unusable profile or hardware name
+        :param threads: threads of the multi-threaded executor
+        :param extra_nodes: callables ``f(context) -> Node`` added to the multi-threaded
+            executor
+        :param executor: ``multi``, ``handover``, ``events`` or ``single`` (see the module
+            docstring)
+        :param overrides: ``{node: {parameter: value}}`` set over the profile's values
+            (dotted names for nested parameters, ``limits.max_bend``)
+        :raises ProfileError: on an unusable profile, hardware, executor or override
         """
         if hardware not in HARDWARE:
             raise ProfileError(f'hardware must be one of {", ".join(HARDWARE)}, got '
                                f'{hardware!r}')
+        if executor not in EXECUTORS:
+            raise ProfileError(f'executor must be one of {", ".join(EXECUTORS)}, got '
+                               f'{executor!r}')
+        self.overrides = {node: dict(values) for node, values in (overrides or {}).items()}
+        unknown = sorted(set(self.overrides) - set(NODES))
+        if unknown:
+            raise ProfileError(f'overrides for {", ".join(unknown)}: the nodes are '
+                               f'{", ".join(NODES)}')
         self.profile_file = profile_path(profile)
         self.parameters = load_parameters(self.profile_file)
+        for node, values in self.overrides.items():
+            self.parameters[node].update(values)
         self.calibration_file = driver_calibration(self.parameters,
                                                    os.path.dirname(self.profile_file))
         self.profile_name = str(self.parameters['ik_node'].get('profile', profile))
         self.hardware = hardware
         self.port = port or self.parameters['driver_node'].get('port', '/dev/ttyACM0')
-        self.baud = int(baud or self.parameters['driver_node'].get('baud', 115200))
+        try:
+            self.baud = int(baud or self.parameters['driver_node'].get('baud', 115200))
+        except (TypeError, ValueError):
+            raise ProfileError(f'driver_node.baud: not an integer: '
+                               f'{self.parameters["driver_node"].get("baud")!r}') from None
         self.enable_motors = enable
         self.board_args = list(board_args)
         self.log_dir = log_dir or tempfile.mkdtemp(prefix='hedra_bringup_')
         self.threads = threads
+        self.executor_kind = executor
         self.extra_factories = list(extra_nodes)
         self.board = None
         self.context = None
-        self.executor = None
+        self.executor = None     # the multi-threaded executor (gripper_node, extra nodes)
+        self.io_executor = None  # ik_node and driver_node's for executor events or single
         self.nodes = {}
         self.extra = []
         self._spin_thread = None
+        self._io_thread = None
+        self._stopping = threading.Event()
         self._stopped = False
 
     # ------------------------------------------------------------------ start
@@ -121,13 +194,19 @@ class HedraGraph:
                             Parameter('calibration_file', value=self.calibration_file),
                             Parameter('autostart', value=False)]
         kwargs = {'context': self.context, 'cli_args': params_file}
+
+        def overrides(node, last=()):
+            values = self.overrides.get(node, {})
+            return [Parameter(k, value=v) for k, v in values.items()] + list(last)
         try:
-            self.nodes['ik_node'] = IKNode(**kwargs)
-            self.nodes['driver_node'] = DriverNode(parameter_overrides=driver_overrides,
-                                                   **kwargs)
-            self.nodes['gripper_node'] = GripperNode(**kwargs)
+            self.nodes['ik_node'] = IKNode(parameter_overrides=overrides('ik_node'), **kwargs)
+            self.nodes['driver_node'] = DriverNode(
+                parameter_overrides=overrides('driver_node', driver_overrides), **kwargs)
+            self.nodes['gripper_node'] = GripperNode(
+                parameter_overrides=overrides('gripper_node'), **kwargs)
         except Exception as exc:  # noqa: B902 - any refusal of a node is a start failure
-            raise GraphError(f'a node refused the profile {self.profile_file}: '
+            what = ' and the overrides' if self.overrides else ''
+            raise GraphError(f'a node refused the profile {self.profile_file}{what}: '
                              f'{type(exc).__name__}: {exc}') from exc
         driver = self.nodes['driver_node']
         if driver.trigger_configure() != TransitionCallbackReturn.SUCCESS:
@@ -135,16 +214,32 @@ class HedraGraph:
         if driver.trigger_activate() != TransitionCallbackReturn.SUCCESS:
             raise GraphError('driver_node activate failed (see its log)')
         self.extra = [factory(self.context) for factory in self.extra_factories]
-        self.executor = MultiThreadedExecutor(num_threads=self.threads, context=self.context)
-        for node in list(self.nodes.values()) + self.extra:
-            self.executor.add_node(node)
-        self._spin_thread = threading.Thread(target=self._spin, name='hedra-graph',
-                                             daemon=True)
-        self._spin_thread.start()
+        self._start_executors()
         if self.enable_motors:
             ok, message = self.set_enabled(True)
             if not ok:
                 raise GraphError(f'driver_node refused to enable: {message}')
+
+    def _start_executors(self):
+        """Add the nodes to their executors and start the spin threads."""
+        multi = MultiThreadedExecutor if self.executor_kind == 'multi' else HandOverExecutor
+        self.executor = multi(num_threads=self.threads, context=self.context)
+        on_multi = list(self.nodes.values()) + self.extra
+        if self.executor_kind in ('events', 'single'):
+            self.io_executor = make_executor(self.executor_kind, context=self.context)
+            for name in COMMAND_PATH:
+                self.io_executor.add_node(self.nodes[name])
+            on_multi = [n for n in on_multi if n not in
+                        [self.nodes[name] for name in COMMAND_PATH]]
+            self._io_thread = threading.Thread(target=self._spin_io, name='hedra-graph-io',
+                                               daemon=True)
+        for node in on_multi:
+            self.executor.add_node(node)
+        self._spin_thread = threading.Thread(target=self._spin, name='hedra-graph',
+                                             daemon=True)
+        self._spin_thread.start()
+        if self._io_thread is not None:
+            self._io_thread.start()
 
     def _spin(self):
         try:
@@ -152,6 +247,16 @@ class HedraGraph:
         except Exception:  # noqa: B902 - shutdown of the context ends the spin
             if not self._stopped:
                 raise
+
+    def _spin_io(self):
+        """Step the command path's executor until :meth:`stop` (or the context ends)."""
+        while not self._stopping.is_set() and rclpy.ok(context=self.context):
+            try:
+                self.io_executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: B902 - a failure while stopping ends the spin
+                if not self._stopping.is_set() and rclpy.ok(context=self.context):
+                    raise
+                return
 
     def call(self, service, request, kind, timeout=10.0):
         """Call a service of the graph from a short-lived node; return the reply or None."""
@@ -196,6 +301,8 @@ class HedraGraph:
             return False, f'{self.hardware} board exited with {self.board.proc.returncode}'
         if self._spin_thread is not None and not self._spin_thread.is_alive():
             return False, 'executor stopped'
+        if self._io_thread is not None and not self._io_thread.is_alive():
+            return False, f'{self.executor_kind} executor of ik_node and driver_node stopped'
         return True, ''
 
     # ------------------------------------------------------------------ stop
@@ -205,6 +312,11 @@ class HedraGraph:
         if self._stopped:
             return
         self._stopped = True
+        self._stopping.set()
+        if self._io_thread is not None:
+            self._io_thread.join(timeout=5.0)  # spin_once steps of 0.1 s: no callback left
+        if self.io_executor is not None:
+            self.io_executor.shutdown()
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=2.0)
             # rclpy 7.1's Executor.shutdown() returns without waiting for the callbacks in
