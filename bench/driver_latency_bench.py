@@ -110,6 +110,24 @@ def executor_list(text):
     return kinds
 
 
+def deployment_list(text):
+    """Parse ``--deployment``: ``split``, ``graph`` or ``split,graph``."""
+    kinds = [k.strip() for k in text.split(',') if k.strip()]
+    if not kinds or any(k not in ('split', 'graph') for k in kinds) or \
+            len(set(kinds)) != len(kinds):
+        raise argparse.ArgumentTypeError(f'{text!r}: split, graph or split,graph')
+    return kinds
+
+
+def graph_executor_list(text):
+    """Parse ``--graph-executor``: HedraGraph executors (multi, handover, events, single)."""
+    kinds = [k.strip() for k in text.split(',') if k.strip()]
+    if not kinds or any(k not in ('multi', 'handover', 'events', 'single') for k in kinds):
+        raise argparse.ArgumentTypeError(f'{text!r}: multi, handover, events, single or a '
+                                         'list of them')
+    return kinds
+
+
 def wait_for_stdin_eof():
     """Return an Event set when stdin closes (the parent says stop)."""
     done = threading.Event()
@@ -123,18 +141,8 @@ def wait_for_stdin_eof():
 
 # ---------------------------------------------------------------------- roles
 
-def role_ik(args):
-    """IK process: IKNode with the force-density IK, spun until stdin closes."""
-    import rclpy
-    from hedra_ik.ik_node import IKNode
-    from hedra_ik.solver import IKSolver
-    from rclpy.parameter import Parameter
-    rclpy.init()
-    node = IKNode(parameter_overrides=[Parameter('profile', value=args.profile)])
-    if type(node.solver) is not IKSolver:
-        print(f'ERR IK is {type(node.solver).__name__}, not the force-density IKSolver',
-              flush=True)
-        raise SystemExit(1)
+def instrument_ik(node):
+    """Time IKNode's goal callback (start, solve, publish, end); return the list it fills."""
     calls = []
     on_goal = node._on_goal
     marks = {}
@@ -158,6 +166,27 @@ def role_ik(args):
         calls.append((t0, time.monotonic(), stamp_ns(msg.header.stamp), marks.get('solved'),
                       marks.get('publish'), marks.get('published')))
     node._goal_sub.callback = timed
+    return calls
+
+
+def check_force_density(node):
+    """Exit unless the IK node's solver is the force-density QP ``IKSolver``."""
+    from hedra_ik.solver import IKSolver
+    if type(node.solver) is not IKSolver:
+        print(f'ERR IK is {type(node.solver).__name__}, not the force-density IKSolver',
+              flush=True)
+        raise SystemExit(1)
+
+
+def role_ik(args):
+    """IK process: IKNode with the force-density IK, spun until stdin closes."""
+    import rclpy
+    from hedra_ik.ik_node import IKNode
+    from rclpy.parameter import Parameter
+    rclpy.init()
+    node = IKNode(parameter_overrides=[Parameter('profile', value=args.profile)])
+    check_force_density(node)
+    calls = instrument_ik(node)
     ex = make_executor(args.executor)
     ex.add_node(node)
     done = wait_for_stdin_eof()
@@ -171,50 +200,74 @@ def role_ik(args):
         json.dump(calls, f)
 
 
+def instrument_driver(drv):
+    """
+    Hook the active DriverNode: SET_TARGETS writes, command callback starts, deferrals.
+
+    Prints ``COMMAND`` on stdout once the first command has been handled (the bench starts
+    measuring after it).  Returns ``(writes, entered, deferred)``, the lists the hooks fill.
+    """
+    from hedra_driver import protocol as p
+    writes, entered, deferred = [], [], []
+
+    def hook(wire, t):
+        if wire[3] == p.SET_TARGETS:
+            writes.append((t, wire[5:-2].hex()))
+    drv.link.on_write = hook
+    if hasattr(drv, '_send_now'):
+        send_now = drv._send_now
+
+        def counted():
+            n = len(writes)
+            send_now()
+            deferred.append(len(writes) == n)
+            if len(deferred) == 1:
+                print('COMMAND', flush=True)
+        drv._send_now = counted
+    for kind, entity in drv._entities:
+        if kind == 'subscription' and entity.topic_name == '/hedra/cable_command':
+            on_command = entity.callback
+
+            def timed(msg, on_command=on_command):
+                entered.append((time.monotonic(), stamp_ns(msg.goal.header.stamp)))
+                on_command(msg)
+            entity.callback = timed
+    return writes, entered, deferred
+
+
+def driver_counters(drv, deferred):
+    """Return the link's counters, the safety state and the command deferral counts."""
+    counters = {k: getattr(drv.link, k) for k in (
+        'frames_sent', 'frames_received', 'timeouts', 'reconnects', 'crc_errors')}
+    counters['state'] = drv.safety.state
+    counters['commands_deferred_to_the_cycle'] = sum(deferred)
+    counters['commands'] = len(deferred)
+    return counters
+
+
+def switch_interval():
+    """Apply ``BENCH_SWITCH_INTERVAL`` (s) as the interpreter's thread switch interval."""
+    if os.environ.get('BENCH_SWITCH_INTERVAL'):
+        sys.setswitchinterval(float(os.environ['BENCH_SWITCH_INTERVAL']))
+
+
 def role_driver(args):
     """Driver process: DriverNode configured and active; SET_TARGETS writes to ``--out``."""
     import rclpy
-    from hedra_driver import protocol as p
     from hedra_driver.driver_node import DriverNode
     from rclpy.parameter import Parameter
-    if os.environ.get('BENCH_SWITCH_INTERVAL'):
-        sys.setswitchinterval(float(os.environ['BENCH_SWITCH_INTERVAL']))
+    switch_interval()
     rclpy.init()
     drv = DriverNode(parameter_overrides=[
         Parameter('port', value=args.port), Parameter('baud', value=args.baud),
         Parameter('calibration_file', value=args.calibration)])
-    writes = []
     try:
         from rclpy.lifecycle import TransitionCallbackReturn
         if drv.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             print('ERR configure failed', flush=True)
             raise SystemExit(1)
         drv.trigger_activate()
-
-        def hook(wire, t):
-            if wire[3] == p.SET_TARGETS:
-                writes.append((t, wire[5:-2].hex()))
-        drv.link.on_write = hook
-        deferred = []
-        if hasattr(drv, '_send_now'):
-            send_now = drv._send_now
-
-            def counted():
-                n = len(writes)
-                send_now()
-                deferred.append(len(writes) == n)
-                if len(deferred) == 1:
-                    print('COMMAND', flush=True)  # the bench starts measuring after this
-            drv._send_now = counted
-        entered = []
-        for kind, entity in drv._entities:
-            if kind == 'subscription' and entity.topic_name == '/hedra/cable_command':
-                on_command = entity.callback
-
-                def timed(msg, on_command=on_command):
-                    entered.append((time.monotonic(), stamp_ns(msg.goal.header.stamp)))
-                    on_command(msg)
-                entity.callback = timed
+        writes, entered, deferred = instrument_driver(drv)
         ex = make_executor(args.executor)
         ex.add_node(drv)
         done = wait_for_stdin_eof()
@@ -223,11 +276,7 @@ def role_driver(args):
               flush=True)
         while not done.is_set():
             ex.spin_once(timeout_sec=0.05)
-        counters = {k: getattr(drv.link, k) for k in (
-            'frames_sent', 'frames_received', 'timeouts', 'reconnects', 'crc_errors')}
-        counters['state'] = drv.safety.state
-        counters['commands_deferred_to_the_cycle'] = sum(deferred)
-        counters['commands'] = len(deferred)
+        counters = driver_counters(drv, deferred)
     finally:
         try:
             drv.safety.deactivate()
@@ -239,6 +288,53 @@ def role_driver(args):
         rclpy.try_shutdown()
     with open(args.out, 'w') as f:
         json.dump({'writes': writes, 'counters': counters, 'entered': entered}, f)
+
+
+def role_graph(args):
+    """
+    One-process deployment: HedraGraph as ``hedra-bringup --hardware mock`` builds it.
+
+    The bringup profile ``prototype`` with its calibration and the mock board as a child
+    process, ik_node's ``profile`` overridden to the force-density IK, on the
+    ``--graph-executor``; the IK and driver hooks are installed before the executors spin.
+    Writes the driver's record to ``--out`` and the IK calls to ``--ik-out``.
+    """
+    from hedra_bringup.graph import HedraGraph
+    switch_interval()
+    hooks = {}
+
+    class BenchGraph(HedraGraph):
+        def _start_executors(self):
+            check_force_density(self.nodes['ik_node'])
+            hooks['ik'] = instrument_ik(self.nodes['ik_node'])
+            hooks['driver'] = instrument_driver(self.nodes['driver_node'])
+            super()._start_executors()
+
+    graph = BenchGraph('prototype', 'mock', baud=args.baud, executor=args.graph_executor,
+                       overrides={'ik_node': {'profile': args.profile}},
+                       log_dir=os.path.dirname(args.out))
+    try:
+        graph.start()
+        done = wait_for_stdin_eof()
+        drv = graph.nodes['driver_node']
+        spun = graph.io_executor or graph.executor
+        print(f'READY graph {args.graph_executor} ({type(spun).__name__} for ik_node and '
+              f'driver_node) ik {type(graph.nodes["ik_node"].solver).__name__} board '
+              f'{graph.port} calibration {os.path.basename(graph.calibration_file)}',
+              flush=True)
+        while not done.wait(0.2):
+            ok, reason = graph.healthy()
+            if not ok:
+                print(f'ERR graph: {reason}', file=sys.stderr, flush=True)
+                break
+        writes, entered, deferred = hooks['driver']
+        counters = driver_counters(drv, deferred)
+    finally:
+        graph.stop()
+    with open(args.out, 'w') as f:
+        json.dump({'writes': writes, 'counters': counters, 'entered': entered}, f)
+    with open(args.ik_out, 'w') as f:
+        json.dump(hooks['ik'], f)
 
 
 # ---------------------------------------------------------------------- the bench
@@ -292,22 +388,32 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
 
     link, cal = os.path.join(tmp, f'board-{label}'), os.path.join(tmp, 'cal.yaml')
     out = os.path.join(tmp, f'writes-{label}.json')
+    ik_out = os.path.join(tmp, f'ik-{label}.json')
     me = os.path.abspath(__file__)
-    board, _ = start([sys.executable, '-m', 'hedra_driver.mock_board', '--link', link,
-                      '--baud', str(args.baud)], what='mock board')
-    env = dict(os.environ)
-    if driver_pythonpath:
-        env['PYTHONPATH'] = driver_pythonpath + os.pathsep + env.get('PYTHONPATH', '')
     log_path = os.path.join(tmp, f'driver-{label}.log')
     log = open(log_path, 'w')
-    driver, ready = start([sys.executable, me, '--role', 'driver', '--port', link,
-                           '--baud', str(args.baud), '--calibration', cal, '--out', out,
-                           '--executor', args.executor], env=env, what='driver', stderr=log)
-    print(f'# {label}: {ready}', flush=True)
-    ik_out = os.path.join(tmp, f'ik-{label}.json')
-    ik, ready_ik = start([sys.executable, me, '--role', 'ik', '--profile', profile,
-                          '--out', ik_out, '--executor', args.executor], what='ik')
-    print(f'# {label}: {ready_ik}', flush=True)
+    if args.deployment == 'graph':  # one process: HedraGraph, its mock board a child
+        graph, ready = start([sys.executable, me, '--role', 'graph', '--profile', profile,
+                              '--baud', str(args.baud), '--out', out, '--ik-out', ik_out,
+                              '--graph-executor', args.graph_executor],
+                             what='graph', stderr=log)
+        print(f'# {label}: {ready}', flush=True)
+        procs, driver = [graph], graph
+    else:
+        board, _ = start([sys.executable, '-m', 'hedra_driver.mock_board', '--link', link,
+                          '--baud', str(args.baud)], what='mock board')
+        env = dict(os.environ)
+        if driver_pythonpath:
+            env['PYTHONPATH'] = driver_pythonpath + os.pathsep + env.get('PYTHONPATH', '')
+        driver, ready = start([sys.executable, me, '--role', 'driver', '--port', link,
+                               '--baud', str(args.baud), '--calibration', cal, '--out', out,
+                               '--executor', args.executor], env=env, what='driver',
+                              stderr=log)
+        print(f'# {label}: {ready}', flush=True)
+        ik, ready_ik = start([sys.executable, me, '--role', 'ik', '--profile', profile,
+                              '--out', ik_out, '--executor', args.executor], what='ik')
+        print(f'# {label}: {ready_ik}', flush=True)
+        procs = [ik, driver, board]
     node = rclpy.create_node(f'driver_latency_bench_{label}')
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE)
@@ -366,9 +472,8 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         spin_until(time.monotonic() + 0.1)  # the last goal's command reaches the bench
     finally:
         node.destroy_node()
-        stop(ik)
-        stop(driver)
-        stop(board)
+        for proc in procs:
+            stop(proc)
         log.close()
     with open(log_path) as f:
         warnings = [line.strip() for line in f if '[WARN]' in line or '[ERROR]' in line]
@@ -485,10 +590,20 @@ def main():
                          '(rclpy\'s SingleThreadedExecutor) or events '
                          '(rclpy.experimental.EventsExecutor); "single,events" measures both, '
                          'alternating in every round')
+    ap.add_argument('--deployment', default='split', type=deployment_list,
+                    help='split: mock board, driver, IK and bench in four processes; graph: '
+                         'HedraGraph (ik_node, driver_node, gripper_node and the mock board '
+                         'as hedra-bringup --hardware mock builds them) and the bench; '
+                         '"split,graph" measures both, alternating in every round')
+    ap.add_argument('--graph-executor', default='multi', type=graph_executor_list,
+                    help='HedraGraph executor(s) of the graph deployment: multi (the '
+                         'default of hedra-bringup), handover, events, single, or a '
+                         'comma-separated list (each alternates in every round)')
     ap.add_argument('--no-ik-hop', action='store_true',
                     help='no CableCommand subscriber in the bench (the driver is the IK\'s '
                          'only reader; no "ik hop" row)')
-    ap.add_argument('--role', choices=['bench', 'ik', 'driver'], default='bench')
+    ap.add_argument('--role', choices=['bench', 'ik', 'driver', 'graph'], default='bench')
+    ap.add_argument('--ik-out')
     ap.add_argument('--port')
     ap.add_argument('--calibration')
     ap.add_argument('--out')
@@ -496,10 +611,14 @@ def main():
     args = ap.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     executors, args.executor = args.executor, args.executor[0]
+    deployments = args.deployment
+    graph_executors, args.graph_executor = args.graph_executor, args.graph_executor[0]
     if args.role == 'ik':
         return role_ik(args)
     if args.role == 'driver':
         return role_driver(args)
+    if args.role == 'graph':
+        return role_graph(args)
     os.environ['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID') or str(200 + os.getpid() % 30)
     import rclpy
     profile = force_density_profile()
@@ -513,34 +632,51 @@ def main():
             drivers = [('driver', None)]
             if args.baseline_rev != 'none':
                 drivers.append(('baseline', baseline_tree(args.baseline_rev, tmp)))
-            configs = [(f'{label}_{ex}' if len(executors) > 1 else label, path, ex)
-                       for ex in executors for label, path in drivers]
-            passes = {label: [] for label, _, _ in configs}
+            configs = []  # (label, deployment, driver path, executor)
+            if 'split' in deployments:
+                configs += [(f'{label}_{ex}' if len(executors) > 1 else label, 'split', path,
+                             ex) for ex in executors for label, path in drivers]
+            if 'graph' in deployments:
+                configs += [(f'graph_{ex}', 'graph', None, ex) for ex in graph_executors]
+            passes = {label: [] for label, _, _, _ in configs}
             for rnd in range(args.rounds):  # alternate, so that all see the same machine
-                for label, path, ex in configs:
+                for label, deployment, path, ex in configs:
                     per_pass = argparse.Namespace(**vars(args))
                     per_pass.goals = max(1, args.goals // args.rounds)
-                    per_pass.executor = ex
+                    per_pass.deployment = deployment
+                    if deployment == 'graph':
+                        per_pass.graph_executor = ex
+                    else:
+                        per_pass.executor = ex
                     passes[label].append(run_pass(per_pass, tmp, f'{label}{rnd}', path,
                                                   poses, profile))
-            results = [dict(merge(passes[label]), label=label, executor=ex)
-                       for label, _, ex in configs]
+            results = [dict(merge(passes[label]), label=label, executor=ex,
+                            deployment=deployment)
+                       for label, deployment, _, ex in configs]
         finally:
             rclpy.try_shutdown()
     load = os.getloadavg()
+    graphs = 'graph' in deployments
     print(f'# {args.baud} baud, {args.goals} goals every {args.period} s, IK profile '
-          f'{os.path.basename(profile)} ({type(solver).__name__}), executor '
-          f'{",".join(executors)}'
-          f'{", no ik-hop subscriber" if args.no_ik_hop else ""}; '
+          f'{os.path.basename(profile)} ({type(solver).__name__}), deployment '
+          f'{",".join(deployments)}'
+          f'{", split executor " + ",".join(executors) if "split" in deployments else ""}'
+          f'{", graph executor " + ",".join(graph_executors) if graphs else ""}'
+          f'{", no ik-hop subscriber" if args.no_ik_hop else ""}; {args.rounds} rounds; '
           f'{time.strftime("%H:%M:%S", time.gmtime())} UTC, load average '
           f'{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
     print('| measurement | n | p50 ms | p90 ms | p99 ms | max ms |')
     print('|---|---|---|---|---|---|')
     for r in results:
-        name = 'this driver' if r['label'].startswith('driver') else \
-            f'baseline {args.baseline_rev}'
-        if len(executors) > 1:
-            name += f" [{r['executor']}]"
+        if r['deployment'] == 'graph':
+            name = f"graph [{r['executor']}]"
+        else:
+            name = 'this driver' if r['label'].startswith('driver') else \
+                f'baseline {args.baseline_rev}'
+            if len(executors) > 1:
+                name += f" [{r['executor']}]"
+            if graphs:
+                name = f'split {name}'
         print(row(f'{name}: goal -> SET_TARGETS written (first differing)', r['driver']))
         print(row(f'{name}: goal -> SET_TARGETS written (matched by goal stamp)',
                   r['matched']))
@@ -568,6 +704,12 @@ def main():
     if len(executors) > 1:
         pairs += [(f'this driver {b}/{a}', ('driver', b), ('driver', a))
                   for a, b in [tuple(executors[:2])]]
+    if graphs:
+        pairs += [(f'graph [{g}]/split [{ex}]', ('graph', g), ('driver', ex))
+                  for g in graph_executors for ex in executors]
+        if len(graph_executors) > 1:
+            pairs += [(f'graph {g}/{graph_executors[0]}', ('graph', g),
+                       ('graph', graph_executors[0])) for g in graph_executors[1:]]
     for what, num, den in pairs:
         for key, path in (('driver', 'goal -> SET_TARGETS (first differing)'),
                           ('matched', 'goal -> SET_TARGETS (matched)'),
