@@ -15,6 +15,15 @@ The IK and driver processes spin ``--executor``: ``single`` (rclpy's SingleThrea
 or ``events`` (rclpy.experimental.EventsExecutor), both in ``spin_once`` steps; ``single,events``
 measures every driver on both, alternating in every round.
 
+``--deployment graph`` (or ``split,graph``, alternating in every round) measures the
+project's main deployment, one process: :class:`hedra_bringup.graph.HedraGraph` as
+``hedra-bringup --hardware mock --profile prototype`` builds it (ik_node, driver_node and
+gripper_node, the prototype calibration with the gripper on motor 3, hedra-mock-board with 4
+motors as its child), with ik_node's ``profile`` overridden to the force-density IK (the
+process refuses to run otherwise) and the same hooks installed before its executors spin;
+``--graph-executor multi,handover,events,single`` picks HedraGraph's executor(s).  The split
+deployment keeps this bench's own 3-actuator calibration and mock board.
+
 Goals alternate every ``--period`` s between the upright reference pose and a pose 0.1 rad
 bent (both solved); 0.25 s lets the motors settle between goals, 0.02 s streams them as a
 planner would (50 Hz).  Each goal is followed by its ``header.stamp`` (the IK call, the
@@ -37,7 +46,8 @@ Reported in the same run:
   command callback start.
 
 Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 200
-[--executor single,events] [--period 0.02 --goals 1000] [--no-ik-hop]``
+[--executor single,events] [--deployment split,graph --graph-executor multi,events]
+[--period 0.02 --goals 1000] [--no-ik-hop]`` (under ``flock /tmp/bench.lock``)
 """
 
 import argparse
@@ -427,7 +437,7 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
     enable = node.create_client(SetBool, '/driver_node/enable')
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    pubs = []
+    pubs, failures = [], []
 
     def publish(res):
         msg = PoseStamped()
@@ -451,20 +461,25 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
                 node.count_subscribers('/hedra/cable_command') >= 2 - args.no_ik_hop and
                 enable.service_is_ready()):
             ex.spin_once(timeout_sec=0.05)
+        # A driver that cannot be enabled or never follows a command (the graph on rclpy's
+        # MultiThreadedExecutor lost its link on the idle VM) is recorded as a failure of
+        # this pass; its goals are still sent (IK rows; every goal counts as missing).
         assert enable.wait_for_service(timeout_sec=5.0), 'no /driver_node/enable'
         fut = enable.call_async(SetBool.Request(data=True))
         ex.spin_until_future_complete(fut, timeout_sec=10.0)
-        assert fut.result() is not None and fut.result().success, fut.result()
+        if fut.result() is None or not fut.result().success:
+            failures.append(f'enable: {fut.result() and fut.result().message}')
         # Warm up until the driver has followed a command (every DDS match is complete).
         first_command = threading.Event()
         threading.Thread(target=lambda: driver.stdout.readline() == 'COMMAND\n' and
                          first_command.set(), daemon=True).start()
-        for k in range(80):
+        for k in range(80 if not failures else 8):
             if first_command.is_set():
                 break
             publish(poses[k % 2])
             spin_until(time.monotonic() + max(args.period, 0.05))
-        assert first_command.is_set(), 'the driver never followed a command'
+        if not first_command.is_set():
+            failures.append('the driver never followed a command in the warm-up')
         for k in range(args.goals + 2):
             t_pub, stamp = publish(poses[k % 2])
             pubs.append((t_pub, stamp))
@@ -482,7 +497,7 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
     with open(ik_out) as f:
         ik_calls = json.load(f)
     return dict(analyse(args, pubs, data, ik_calls, commands), label=label,
-                counters=[data['counters']], warnings=warnings,
+                counters=[data['counters']], warnings=warnings, failures=failures,
                 not_ok=sum(st != CableCommand.OK for _, st, _ in commands))
 
 
@@ -550,7 +565,8 @@ def merge(passes):
     """Merge the passes of one driver (rounds) and turn the series into percentiles."""
     out = dict(passes[0])
     for other in passes[1:]:
-        for key in SERIES + ('missing', 'missing_matched', 'counters', 'warnings'):
+        for key in SERIES + ('missing', 'missing_matched', 'counters', 'warnings',
+                             'failures'):
             out[key] = out[key] + other[key]
         out['goals'] += other['goals']
         out['not_ok'] += other['not_ok']
@@ -697,6 +713,8 @@ def main():
               f"(goals {r['missing'][:20]}), not matched {len(r['missing_matched'])}, "
               f"CableCommands not OK {r['not_ok']}, "
               f"driver {r['counters']}")
+        for line in r['failures']:
+            print(f"# {r['label']} FAILED pass: {line}")
         for line in r['warnings'][:10]:
             print(f"# {r['label']} driver log: {line}")
     by = {(r['label'].split('_')[0], r['executor']): r for r in results}
