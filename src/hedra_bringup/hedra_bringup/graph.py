@@ -12,11 +12,15 @@ destroys the nodes and stops and reaps the board.
 
 Executors (``executor``):
 
-- ``multi`` (the default): every node on one :class:`MultiThreadedExecutor`.
+- ``multi`` (the default): every node on one rclpy :class:`MultiThreadedExecutor`.  On the
+  2-core development VM its spin thread alone kept a core busy with the idle graph (see
+  :class:`HandOverExecutor`), and the mock-board graph lost its link when the VM was
+  otherwise idle (``scripts/keep_awake.py``).
+- ``handover``: every node on one :class:`HandOverExecutor`.
 - ``events``: the command path, ik_node and driver_node, on
   rclpy.experimental.EventsExecutor stepped with ``spin_once`` in a thread of its own (its
   ``spin()`` in rclpy 7.1.6 busy-waits and runs no timers); gripper_node (its grasp action
-  executes in a blocking loop) and the extra nodes stay on a :class:`MultiThreadedExecutor`.
+  executes in a blocking loop) and the extra nodes on a :class:`HandOverExecutor`.
 - ``single``: the same split with rclpy's :class:`SingleThreadedExecutor` for the command
   path.
 """
@@ -41,7 +45,7 @@ from hedra_bringup.boards import BoardProcess
 from hedra_bringup.config import (driver_calibration, EXECUTORS, HARDWARE, load_parameters,
                                   NODES, profile_path, ProfileError)
 
-COMMAND_PATH = ('ik_node', 'driver_node')  # on their own executor unless executor='multi'
+COMMAND_PATH = ('ik_node', 'driver_node')  # their own executor for executor events, single
 
 
 class HandOverExecutor(MultiThreadedExecutor):
