@@ -60,7 +60,9 @@ class HandOverExecutor(MultiThreadedExecutor):
     its wait set for it again, and again: one core at 100 % holding the GIL while the
     workers (and every other thread of the process) wait for it.  Here each hand-out waits
     (up to ``HAND_OVER_TIMEOUT``, sleeping 0.1 ms steps, the GIL released) until the worker
-    has taken the entity or the handler is done.
+    has taken the entity or the handler is done.  Written against rclpy 7.1.6's
+    ``MultiThreadedExecutor._spin_once_impl`` (its pool ``_executor``, ``_futures`` and the
+    entities' ``_executor_event``); test_graph_executors.py checks the behaviour.
     """
 
     HAND_OVER_TIMEOUT = 0.01
