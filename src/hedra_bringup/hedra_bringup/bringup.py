@@ -4,14 +4,16 @@
     hedra-bringup --hardware sim  --profile paper_sim --enable   # MuJoCo robot
     hedra-bringup --hardware mock --profile prototype            # hedra-mock-board
     hedra-bringup --hardware real --profile prototype --port /dev/ttyACM0 --home --enable
-    hedra-bringup --hardware mock --profile prototype --executor events
+    hedra-bringup --hardware mock --profile prototype --executor handover
 
 Starts ik_node, driver_node (configured and activated) and gripper_node in one process
-(:class:`hedra_bringup.graph.HedraGraph`): by default on one multi-threaded executor;
-``--executor handover`` on one that waits until a worker has taken each callback (see
-:class:`hedra_bringup.graph.HandOverExecutor`); ``--executor events`` (or ``single``) puts
-ik_node and driver_node, the goal -> SET_TARGETS path, on rclpy's EventsExecutor
-(SingleThreadedExecutor) in a thread of their own and gripper_node on a handover one.
+(:class:`hedra_bringup.graph.HedraGraph`): by default (``--executor events``; ``single``
+alike with rclpy's SingleThreadedExecutor) ik_node and driver_node, the goal -> SET_TARGETS
+path, on rclpy's EventsExecutor in a thread of their own and gripper_node on a
+multi-threaded executor that waits until a worker has taken each callback (see
+:class:`hedra_bringup.graph.HandOverExecutor`); ``--executor handover`` puts every node on
+that one, ``--executor multi`` every node on rclpy's MultiThreadedExecutor (its hand-out loop
+can keep a core busy and starve the driver: see the graph module).
 ``--set NODE.PARAMETER=VALUE`` (repeatable; the value is read as YAML: ``2.0``, ``true``, a
 string) overrides one parameter of the profile, e.g.
 ``--set ik_node.profile=src/hedra_ik/config/prototype_force_density.yaml`` for the
@@ -51,13 +53,13 @@ def build_parser():
     ap.add_argument('--enable', action='store_true',
                     help='enable the motors once the driver is active (after --home)')
     ap.add_argument('--log-dir', default=None, help='directory for the board log')
-    ap.add_argument('--executor', default='multi', choices=EXECUTORS,
-                    help='multi: every node on rclpy\'s MultiThreadedExecutor (default); '
-                         'handover: every node on a MultiThreadedExecutor that waits until '
-                         'a worker took each callback (no busy hand-out loop); events or '
-                         'single: ik_node and driver_node on rclpy\'s EventsExecutor or '
-                         'SingleThreadedExecutor in a thread of their own, gripper_node on '
-                         'the handover one')
+    ap.add_argument('--executor', default='events', choices=EXECUTORS,
+                    help='events (default) or single: ik_node and driver_node on rclpy\'s '
+                         'EventsExecutor or SingleThreadedExecutor in a thread of their own, '
+                         'gripper_node on the handover one; handover: every node on a '
+                         'MultiThreadedExecutor that waits until a worker took each '
+                         'callback (no busy hand-out loop); multi: every node on rclpy\'s '
+                         'MultiThreadedExecutor')
     ap.add_argument('--set', action='append', default=[], type=override,
                     metavar='NODE.PARAMETER=VALUE',
                     help='override one profile parameter (repeatable), e.g. '

@@ -12,17 +12,17 @@ destroys the nodes and stops and reaps the board.
 
 Executors (``executor``):
 
-- ``multi`` (the default): every node on one rclpy :class:`MultiThreadedExecutor`.  On the
-  2-core development VM its spin thread alone kept a core busy with the idle graph (see
-  :class:`HandOverExecutor`), and the mock-board graph lost its link when the VM was
-  otherwise idle (``scripts/keep_awake.py``).
-- ``handover``: every node on one :class:`HandOverExecutor`.
-- ``events``: the command path, ik_node and driver_node, on
+- ``events`` (the default): the command path, ik_node and driver_node, on
   rclpy.experimental.EventsExecutor stepped with ``spin_once`` in a thread of its own (its
   ``spin()`` in rclpy 7.1.6 busy-waits and runs no timers); gripper_node (its grasp action
   executes in a blocking loop) and the extra nodes on a :class:`HandOverExecutor`.
 - ``single``: the same split with rclpy's :class:`SingleThreadedExecutor` for the command
   path.
+- ``handover``: every node on one :class:`HandOverExecutor`.
+- ``multi``: every node on one rclpy :class:`MultiThreadedExecutor` (the default before
+  session 4).  On the 2-core development VM its spin thread alone kept a core busy with the
+  idle graph (see :class:`HandOverExecutor`), and the mock-board graph of the latency bench
+  then lost its link and wrote no SET_TARGETS at all when the VM was otherwise idle.
 """
 
 import os
@@ -95,7 +95,7 @@ class HedraGraph:
 
     def __init__(self, profile='paper_sim', hardware='sim', port=None, baud=None,
                  enable=False, board_args=(), log_dir=None, threads=4, extra_nodes=(),
-                 executor='multi', overrides=None):
+                 executor='events', overrides=None):
         """
         Describe the graph (nothing runs before :meth:`start`).
 

@@ -51,7 +51,7 @@ def test_bad_command_lines_exit_2(argv, capsys):
 
 def test_executor_choices_and_default():
     parser = bringup.build_parser()
-    assert parser.parse_args([]).executor == 'multi'
+    assert parser.parse_args([]).executor == 'events'
     for kind in ('multi', 'handover', 'events', 'single'):
         assert parser.parse_args(['--executor', kind]).executor == kind
 
