@@ -13,7 +13,10 @@ import time
 
 os.nice(19)
 parent = os.getppid()
-while os.getppid() == parent:
+# started by a shell that has already exited (e.g. `(python keep_awake.py &)`): the parent
+# is init, which never goes away, so this would spin until killed
+running = parent != 1
+while running and os.getppid() == parent:
     deadline = time.monotonic() + 0.5
     while time.monotonic() < deadline:
         pass
