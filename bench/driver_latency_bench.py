@@ -3,17 +3,18 @@
 Latency from a PoseStamped on /hedra/goal_pose to the SET_TARGETS bytes written, IK in loop.
 
 A split deployment, every part in its own process: the mock board (``hedra-mock-board`` on a
-pty at ``--baud``), hedra_driver's ``DriverNode`` (its own single-threaded executor, as its
-``main`` runs it), hedra_ik's ``IKNode`` with the force-density IK on the prototype (the
+pty at ``--baud``), hedra_driver's ``DriverNode`` (on its own executor, as its ``main``
+runs it), hedra_ik's ``IKNode`` with the force-density IK on the prototype (the
 profile ``config/prototype_force_density.yaml`` when hedra_ik has the ``ik`` field, else the
 built-in ``prototype``; the IK process checks that its solver is the QP ``IKSolver``), and
 this bench's publisher.  Times are ``time.monotonic()`` (CLOCK_MONOTONIC, one clock for all
 processes on Linux): just before ``publish`` in the bench, and in the driver process at
 ``SerialLink.on_write`` right after the frame is written to the port.
 
-The IK and driver processes spin ``--executor``: ``single`` (rclpy's SingleThreadedExecutor)
-or ``events`` (rclpy.experimental.EventsExecutor), both in ``spin_once`` steps; ``single,events``
-measures every driver on both, alternating in every round.
+The IK and driver processes spin ``--executor``: ``events`` (rclpy.experimental.EventsExecutor,
+what the nodes' ``main`` runs; the default) or ``single`` (rclpy's SingleThreadedExecutor), both
+in ``spin_once`` steps; ``single,events`` measures every driver on both, alternating in every
+round.
 
 ``--deployment graph`` (or ``split,graph``, alternating in every round) measures the
 project's main deployment, one process: :class:`hedra_bringup.graph.HedraGraph` as
@@ -21,7 +22,8 @@ project's main deployment, one process: :class:`hedra_bringup.graph.HedraGraph` 
 gripper_node, the prototype calibration with the gripper on motor 3, hedra-mock-board with 4
 motors as its child), with ik_node's ``profile`` overridden to the force-density IK (the
 process refuses to run otherwise) and the same hooks installed before its executors spin;
-``--graph-executor multi,handover,events,single`` picks HedraGraph's executor(s).  The split
+``--graph-executor`` picks HedraGraph's executor(s): ``events`` (hedra-bringup's default),
+``single``, ``handover``, ``multi`` or a comma-separated list.  The split
 deployment keeps this bench's own 3-actuator calibration and mock board.
 
 Goals alternate every ``--period`` s between the upright reference pose and a pose 0.1 rad
@@ -601,19 +603,19 @@ def main():
                     help='git revision of the baseline driver ("none": skip the baseline)')
     ap.add_argument('--rounds', type=int, default=2,
                     help='alternate the drivers this many times (goals split between rounds)')
-    ap.add_argument('--executor', default='single', type=executor_list,
-                    help='executor of the IK and driver processes (both drivers): single '
-                         '(rclpy\'s SingleThreadedExecutor) or events '
-                         '(rclpy.experimental.EventsExecutor); "single,events" measures both, '
-                         'alternating in every round')
+    ap.add_argument('--executor', default='events', type=executor_list,
+                    help='executor of the IK and driver processes (both drivers): events '
+                         '(rclpy.experimental.EventsExecutor, what the nodes\' main runs; '
+                         'default) or single (rclpy\'s SingleThreadedExecutor); '
+                         '"single,events" measures both, alternating in every round')
     ap.add_argument('--deployment', default='split', type=deployment_list,
                     help='split: mock board, driver, IK and bench in four processes; graph: '
                          'HedraGraph (ik_node, driver_node, gripper_node and the mock board '
                          'as hedra-bringup --hardware mock builds them) and the bench; '
                          '"split,graph" measures both, alternating in every round')
-    ap.add_argument('--graph-executor', default='multi', type=graph_executor_list,
-                    help='HedraGraph executor(s) of the graph deployment: multi (the '
-                         'default of hedra-bringup), handover, events, single, or a '
+    ap.add_argument('--graph-executor', default='events', type=graph_executor_list,
+                    help='HedraGraph executor(s) of the graph deployment: events (the '
+                         'default of hedra-bringup), single, handover, multi, or a '
                          'comma-separated list (each alternates in every round)')
     ap.add_argument('--no-ik-hop', action='store_true',
                     help='no CableCommand subscriber in the bench (the driver is the IK\'s '
