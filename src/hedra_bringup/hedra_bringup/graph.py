@@ -26,6 +26,7 @@ Executors (``executor``):
 """
 
 import os
+import sys
 import tempfile
 import threading
 import time
@@ -36,6 +37,7 @@ from hedra_ik.ik_node import IKNode
 import rclpy
 from rclpy.executors import (ConditionReachedException, ExternalShutdownException,
                              MultiThreadedExecutor, ShutdownException, TimeoutException)
+from rclpy.exceptions import InvalidHandle
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -84,6 +86,28 @@ class HandOverExecutor(MultiThreadedExecutor):
         while (entity is not None and entity._executor_event and not handler.done() and
                time.monotonic() < deadline):  # entity None: a task (create_task) resumed
             time.sleep(0.0001)
+
+
+def _collect_handlers(executor, timeout=2.0):
+    """
+    Wait for a multi-threaded executor's last handlers and take what they raised.
+
+    rclpy 7.1's MultiThreadedExecutor looks at its handlers' outcomes (``_futures``) only on
+    its next spin. Once :meth:`HedraGraph.stop` has destroyed the nodes, a handler that was
+    still queued raises InvalidHandle, and nobody retrieves it: rclpy then prints "The
+    following exception was never retrieved" when the interpreter exits. That one is
+    expected on the way out; anything else a handler raised is reported.
+    """
+    handlers = list(getattr(executor, '_futures', ()))
+    deadline = time.monotonic() + timeout
+    while any(not h.done() for h in handlers) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for handler in handlers:
+        if handler.done():
+            exc = handler.exception()  # marks it retrieved
+            if exc is not None and not isinstance(exc, InvalidHandle):
+                print(f'hedra graph: a callback failed while stopping: '
+                      f'{type(exc).__name__}: {exc}', file=sys.stderr)
 
 
 class GraphError(RuntimeError):
@@ -346,6 +370,8 @@ class HedraGraph:
                 node.destroy_node()
             except Exception:  # noqa: B902 - best effort on the way out
                 pass
+        if self.executor is not None:
+            _collect_handlers(self.executor)
         if self.context is not None:
             rclpy.try_shutdown(context=self.context)
         if self.board is not None:

@@ -198,3 +198,21 @@ def test_hand_over_executor_hands_out_each_callback_about_once(peer):
         sub_node.destroy_node()
         rclpy.try_shutdown(context=context)
     assert len(made) <= 1.2 * len(got), (len(made), len(got))
+
+
+def test_stop_takes_the_outcome_of_the_last_handlers(capsys):
+    """A handler that hit a destroyed node is expected on the way out; others are reported."""
+    from types import SimpleNamespace
+    from rclpy.exceptions import InvalidHandle
+    from rclpy.task import Future
+    from hedra_bringup.graph import _collect_handlers
+    destroyed, failed, fine = Future(), Future(), Future()
+    destroyed.set_exception(InvalidHandle('cannot use Destroyable because destruction was '
+                                          'requested'))
+    failed.set_exception(ValueError('a real bug'))
+    fine.set_result(None)
+    _collect_handlers(SimpleNamespace(_futures=[destroyed, failed, fine]), timeout=0.1)
+    assert destroyed._exception_fetched and failed._exception_fetched
+    err = capsys.readouterr().err
+    assert 'ValueError: a real bug' in err
+    assert 'Destroyable' not in err
