@@ -18,15 +18,19 @@ import time
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
+from hedra_bringup import bringup  # noqa: E402
 import hedra_bringup.graph  # noqa: E402,F401  (fails loudly when not built)
 from conftest import spin_until  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from hedra_msgs.msg import CableCommand  # noqa: E402
+from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE)
+FORCE_DENSITY = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'src',
+                             'hedra_ik', 'config', 'prototype_force_density.yaml')
 
 
 def bringup_command():
@@ -58,6 +62,14 @@ def read_until(proc, text, timeout):
         elif proc.poll() is not None:
             break
     raise AssertionError(f'no {text!r} within {timeout} s; output:\n{seen.decode()[-3000:]}')
+
+
+def run_mock_bringup(tmp_path, *extra):
+    """Start hedra-bringup on the mock board (prototype) with extra arguments."""
+    return subprocess.Popen(
+        bringup_command() + ['--hardware', 'mock', '--profile', 'prototype', '--log-dir',
+                             str(tmp_path)] + list(extra),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def children(pid):
@@ -101,10 +113,7 @@ def bend_goal(wind_in):
 
 def test_bringup_serves_a_goal_on_the_mock_board_and_stops_cleanly(ros, tmp_path):
     context, executor = ros
-    proc = subprocess.Popen(
-        bringup_command() + ['--hardware', 'mock', '--profile', 'prototype', '--enable',
-                             '--log-dir', str(tmp_path)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = run_mock_bringup(tmp_path, '--enable')
     node = None
     try:
         read_until(proc, 'hedra-bringup: running', 90.0)
@@ -178,3 +187,42 @@ def test_bringup_fails_with_exit_code_1_without_a_board(tmp_path):
         capture_output=True, text=True, timeout=90)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert 'configure failed' in proc.stderr
+
+
+def test_bringup_set_of_the_wrong_type_fails_the_start(tmp_path):
+    proc = run_mock_bringup(tmp_path, '--set', 'driver_node.cycle_rate=fast')
+    try:
+        out = read_until(proc, 'could not start', 60.0)
+        assert proc.wait(timeout=15.0) == bringup.EXIT_FAILURE
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert 'cycle_rate' in out
+
+
+def test_bringup_runs_the_events_executor_with_an_override(ros, tmp_path):
+    context, executor = ros
+    profile = os.path.normpath(FORCE_DENSITY)
+    proc = run_mock_bringup(tmp_path, '--executor', 'events', '--set',
+                            f'ik_node.profile={profile}')
+    node = None
+    try:
+        out = read_until(proc, 'hedra-bringup: running', 90.0)
+        assert 'executor events' in out
+        node = rclpy.create_node('test_bringup_override', context=context)
+        executor.add_node(node)
+        client = node.create_client(GetParameters, '/ik_node/get_parameters')
+        assert client.wait_for_service(timeout_sec=20.0)
+        future = client.call_async(GetParameters.Request(names=['profile']))
+        assert spin_until(executor, future.done, 10.0)
+        assert future.result().values[0].string_value == profile
+        os.killpg(proc.pid, signal.SIGINT)
+        read_until(proc, 'hedra-bringup: stopped', 15.0)
+        assert proc.wait(timeout=15.0) == bringup.EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
