@@ -31,7 +31,7 @@ import tempfile
 import threading
 import time
 
-from hedra_driver.driver_node import DriverNode, make_executor
+from hedra_driver.driver_node import DriverNode, make_executor, spin
 from hedra_gripper.gripper_node import GripperNode
 from hedra_ik.ik_node import IKNode
 import rclpy
@@ -280,13 +280,7 @@ class HedraGraph:
 
     def _spin_io(self):
         """Step the command path's executor until :meth:`stop` (or the context ends)."""
-        while not self._stopping.is_set() and rclpy.ok(context=self.context):
-            try:
-                self.io_executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: B902 - a failure while stopping ends the spin
-                if not self._stopping.is_set() and rclpy.ok(context=self.context):
-                    raise
-                return
+        spin(self.io_executor, self.context, self._stopping)
 
     def call(self, service, request, kind, timeout=10.0):
         """Call a service of the graph from a short-lived node; return the reply or None."""

@@ -78,7 +78,7 @@ def make_executor(kind: Optional[str] = None, context=None) -> Executor:
     return SingleThreadedExecutor(context=context)
 
 
-def spin(executor: Executor, context=None) -> None:
+def spin(executor: Executor, context=None, stop=None) -> None:
     """
     Spin ``executor`` until its context shuts down (SIGINT, SIGTERM, ``rclpy.shutdown``).
 
@@ -86,12 +86,15 @@ def spin(executor: Executor, context=None) -> None:
     busy-waits at 100 % CPU without ever running a timer, and ignores SIGINT. A callback
     that fails because the context shut down under it (a timer publishing just after
     SIGTERM) ends the spin like the shutdown itself; any other failure is raised.
+    ``stop`` (a :class:`threading.Event`) ends it too, and a failure while it is set.
     """
-    while rclpy.ok(context=context):
+    def running():
+        return rclpy.ok(context=context) and not (stop is not None and stop.is_set())
+    while running():
         try:
             executor.spin_once(timeout_sec=0.1)
         except Exception:  # noqa: B902 - decided by the context's state just below
-            if rclpy.ok(context=context):
+            if running():
                 raise
             return
 
