@@ -254,13 +254,12 @@ class HedraGraph:
         """Add the nodes to their executors and start the spin threads."""
         multi = MultiThreadedExecutor if self.executor_kind == 'multi' else HandOverExecutor
         self.executor = multi(num_threads=self.threads, context=self.context)
-        on_multi = list(self.nodes.values()) + self.extra
-        if self.executor_kind in ('events', 'single'):
+        on_io = COMMAND_PATH if self.executor_kind in ('events', 'single') else ()
+        on_multi = [n for name, n in self.nodes.items() if name not in on_io] + self.extra
+        if on_io:
             self.io_executor = make_executor(self.executor_kind, context=self.context)
-            for name in COMMAND_PATH:
+            for name in on_io:
                 self.io_executor.add_node(self.nodes[name])
-            on_multi = [n for n in on_multi if n not in
-                        [self.nodes[name] for name in COMMAND_PATH]]
             self._io_thread = threading.Thread(target=self._spin_io, name='hedra-graph-io',
                                                daemon=True)
         for node in on_multi:
