@@ -114,30 +114,22 @@ def make_executor(kind):
     return SingleThreadedExecutor()
 
 
-def executor_list(text):
-    """Parse ``--executor``: ``single``, ``events`` or a comma-separated list of them."""
-    kinds = [k.strip() for k in text.split(',') if k.strip()]
-    if not kinds or any(k not in ('single', 'events') for k in kinds):
-        raise argparse.ArgumentTypeError(f'{text!r}: single, events or single,events')
-    return kinds
+def choice_list(allowed, unique=False):
+    """Return an argparse type: a comma-separated list of ``allowed`` names (once each)."""
+    def parse(text):
+        kinds = [k.strip() for k in text.split(',') if k.strip()]
+        if not kinds or any(k not in allowed for k in kinds) or \
+                (unique and len(set(kinds)) != len(kinds)):
+            raise argparse.ArgumentTypeError(
+                f'{text!r}: one of {", ".join(allowed)} or a comma-separated list of them'
+                + (' (each once)' if unique else ''))
+        return kinds
+    return parse
 
 
-def deployment_list(text):
-    """Parse ``--deployment``: ``split``, ``graph`` or ``split,graph``."""
-    kinds = [k.strip() for k in text.split(',') if k.strip()]
-    if not kinds or any(k not in ('split', 'graph') for k in kinds) or \
-            len(set(kinds)) != len(kinds):
-        raise argparse.ArgumentTypeError(f'{text!r}: split, graph or split,graph')
-    return kinds
-
-
-def graph_executor_list(text):
-    """Parse ``--graph-executor``: HedraGraph executors (multi, handover, events, single)."""
-    kinds = [k.strip() for k in text.split(',') if k.strip()]
-    if not kinds or any(k not in ('multi', 'handover', 'events', 'single') for k in kinds):
-        raise argparse.ArgumentTypeError(f'{text!r}: multi, handover, events, single or a '
-                                         'list of them')
-    return kinds
+executor_list = choice_list(('single', 'events'))  # --executor
+deployment_list = choice_list(('split', 'graph'), unique=True)  # --deployment
+graph_executor_list = choice_list(('multi', 'handover', 'events', 'single'))
 
 
 def wait_for_stdin_eof():
