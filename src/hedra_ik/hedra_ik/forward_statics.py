@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dpotrs
+from scipy.linalg.lapack import dpotrf, dpotrs, dsyevr
 
 from hedra_ik.kinematics import matrix_to_quat
 
@@ -565,7 +565,7 @@ class ForwardStatics:
         return self._apply(result.rotations, result.positions,
                            self._clip(np.asarray(step, dtype=float)))
 
-    def holds_under_perturbation(self, l0, act_l0, result, size, return_tol=None):
+    def holds_under_perturbation(self, l0, act_l0, result, size, return_tol=None, quick=True):
         """
         Return True when an equilibrium comes back after a nudge of ``size`` m.
 
@@ -576,26 +576,90 @@ class ForwardStatics:
         definite Hessian does not show this alone: near a fold the basin of an equilibrium
         can be smaller than any disturbance the robot meets.
 
+        The return from each nudged pose is first tried with chord steps (the
+        equilibrium's own factorised Hessian, gradients only): when they contract
+        steadily to the equilibrium, it came back. Anything else (slow contraction, a
+        growing residual, a landing elsewhere) is decided by the full Newton solve from the
+        nudged pose, which is also what ``quick=False`` always does.
+
         :param l0: passive rest lengths (m,), :param act_l0: actuator rest lengths
         """
         if size <= 0.0:
             return True
         tol = 0.1 * size if return_tol is None else return_tol
-        _, vectors = np.linalg.eigh(result.hessian)
-        mode = vectors[:, 0].reshape(-1, 2, 3)
+        mode = self.softest_mode(result)
+        shape = mode.reshape(-1, 2, 3)
         reach = (self.model.n_bodies - 1) * self.model.spacing + self.model.h
-        scale = max(float(np.max(np.linalg.norm(mode[:, 0], axis=1))),
-                    reach * float(np.max(np.linalg.norm(mode[:, 1], axis=1))), 1e-300)
-        step = (size / scale) * vectors[:, 0]
+        scale = max(float(np.max(np.linalg.norm(shape[:, 0], axis=1))),
+                    reach * float(np.max(np.linalg.norm(shape[:, 1], axis=1))), 1e-300)
+        step = (size / scale) * mode
+        act_l0 = np.asarray(act_l0, dtype=float)
         for sign in (1.0, -1.0):
+            start = self.displace(result, sign * step)
+            if quick and self._chord_returns(l0, act_l0, result, start, tol):
+                continue
             try:  # a return takes a few iterations; a long search is a fall
-                back = self.solve_vectors(l0, act_l0, self.displace(result, sign * step),
-                                          max_iter=min(self.max_iter, 40))
+                back = self.solve_vectors(l0, act_l0, start, max_iter=min(self.max_iter, 40))
             except ForwardStaticsError:
                 return False
             if float(np.linalg.norm(back.ee_position - result.ee_position)) > tol:
                 return False
         return True
+
+    def softest_mode(self, result):
+        """Return the unit eigenvector of the smallest reduced-Hessian eigenvalue."""
+        # LAPACK's MRRR for the one pair needed: a full eigh of these small matrices costs
+        # more, mostly in BLAS threads
+        w, v, _, _, info = dsyevr(result.hessian, compute_v=1, range='I', il=1, iu=1)
+        if info != 0:
+            _, vectors = np.linalg.eigh(result.hessian)
+            return vectors[:, 0]
+        return v[:, 0]
+
+    def _factor(self, result):
+        chol = result.chol
+        if chol is None:
+            chol, info = dpotrf(result.hessian, lower=0, clean=0)
+            if info != 0:
+                return None
+            result.chol = chol
+        return chol
+
+    def _chord(self, l0, act_l0, chol, start, max_iter=12, rate=0.5):
+        """
+        Return (rotations, positions, evaluation) where chord steps converge, else None.
+
+        Chord steps ``-H0^-1 g`` with one factorised Hessian ``H0`` (gradients only). They
+        are accepted only while every two steps shrink the largest net force and moment
+        (combined) by ``rate`` (the largest component alternates) and no step lets it grow:
+        a stalling or growing residual returns None.
+        """
+        rot, pos = start
+        ev = self.evaluate(rot, pos, l0, act_l0, hessian=False)
+        sizes = [math.inf, math.inf]
+        for _ in range(max_iter + 1):
+            force, moment = self._residuals(ev.gradient)
+            if force <= self.force_tol and moment <= self.moment_tol:
+                return rot, pos, ev
+            size = max(force / self.force_tol, moment / self.moment_tol)
+            if size > rate * sizes[-2] or size > sizes[-1] or not math.isfinite(size):
+                return None
+            sizes.append(size)
+            step = dpotrs(chol, -ev.gradient, lower=0)[0]
+            rot, pos = self._apply(rot, pos, self._clip(step))
+            ev = self.evaluate(rot, pos, l0, act_l0, hessian=False)
+        return None
+
+    def _chord_returns(self, l0, act_l0, result, start, tol):
+        chol = self._factor(result)
+        if chol is None:
+            return False
+        found = self._chord(l0, act_l0, chol, start)
+        if found is None:
+            return False
+        rot, pos, _ = found
+        ee = pos[-1] + rot[-1][:, 2] * self.model.h
+        return float(np.linalg.norm(ee - result.ee_position)) <= tol
 
     # ------------------------------------------------------------------ sensitivities
     def rest_length_jacobian(self, result):

@@ -193,6 +193,10 @@ class _PathError(Exception):
 class MotionPlanner:
     """Plans motions for one robot; remembers its last path to start the next on its branch."""
 
+    # a step whose tangent-predicted end-effector motion exceeds this times max_ee_step is
+    # halved unsolved (the prediction is first order: a margin keeps the solved test in charge)
+    _PREDICTED_LONG = 1.25
+
     def __init__(self, solver, settings):
         """
         Take the IK (what :func:`hedra_ik.ik_interface.solver_for` returns) and settings.
@@ -307,6 +311,7 @@ class MotionPlanner:
             first = self._locate(start)
             passive = first.passive
             path = [first] + self._follow(first, goal, passive)
+            self._check_holds(path[1:])
         except _PathError as exc:
             return self._empty('INFEASIBLE', f'no path along the branch: {exc}', t0)
         return self._timed(path, scale, None, t0)
@@ -360,12 +365,16 @@ class MotionPlanner:
             raise _PathError(str(exc)) from None
         return _Waypoint(l0.copy(), near.passive, eq)
 
-    def _step(self, eq, passive, l0_from, l0_to):
+    def _tangent(self, eq):
+        """Return (d body poses / d rest lengths, d ee position / d rest lengths) at eq."""
+        dxi = self.fs.rest_length_jacobian(eq)
+        return dxi, (eq.ee_jacobian(self.model.h) @ dxi)[:3]
+
+    def _step(self, eq, tangent, passive, l0_from, l0_to):
         """Return (equilibrium at l0_to warm-started from eq, predicted ee motion)."""
-        fs = self.fs
-        dxi = fs.rest_length_jacobian(eq) @ (l0_to - l0_from)
-        new = fs.solve_vectors(passive, l0_to, fs.displace(eq, dxi))
-        return new, (eq.ee_jacobian(self.model.h) @ dxi)[:3]
+        change = l0_to - l0_from
+        new = self.fs.solve_vectors(passive, l0_to, self.fs.displace(eq, tangent[0] @ change))
+        return new, tangent[1] @ change
 
     def _jumped(self, old, new, predicted):
         miss = float(np.linalg.norm(new.ee_position - old.ee_position - predicted))
@@ -385,10 +394,18 @@ class MotionPlanner:
         count = max(1, int(math.ceil(span / s.max_step - 1e-9)))
         todo = [l0 + (l0_to - l0) * (k / count) for k in range(count, 0, -1)]
         out = []
+        tangent = self._tangent(eq)
         while todo:
             target = todo.pop()
+            # a step the tangent already predicts too long is halved before it is solved
+            # (it would be after); the solved motion still decides
+            if float(np.max(np.abs(target - l0))) > s.min_step and \
+                    float(np.linalg.norm(tangent[1] @ (target - l0))) > \
+                    self._PREDICTED_LONG * s.max_ee_step:
+                todo.extend([target, 0.5 * (l0 + target)])
+                continue
             try:
-                new, predicted = self._step(eq, passive, l0, target)
+                new, predicted = self._step(eq, tangent, passive, l0, target)
             except ForwardStaticsError as exc:
                 if float(np.max(np.abs(target - l0))) > s.min_step:
                     todo.extend([target, 0.5 * (l0 + target)])
@@ -407,13 +424,14 @@ class MotionPlanner:
                     raise _PathError(f'snap-through at rest lengths {_mm(target)}: the '
                                      f'end-effector jumps {moved * 1000:.1f} mm')
             if strict:
-                self._check_waypoint(new, passive, target)
+                self._check_taut(new, target)
             eq, l0 = new, target
             out.append(_Waypoint(target, passive, new))
+            tangent = self._tangent(eq)
         return out
 
-    def _check_waypoint(self, eq, passive, l0):
-        """Raise :class:`_PathError` unless every actuator is taut and the nudge holds."""
+    def _check_taut(self, eq, l0):
+        """Raise :class:`_PathError` unless every actuator carries the minimum tension."""
         s = self.settings
         low = np.flatnonzero(eq.actuator_tensions < s.min_actuator_tension)
         if len(low):
@@ -421,9 +439,24 @@ class MotionPlanner:
             raise _PathError(f'actuator {self.names[a]} would carry '
                              f'{eq.actuator_tensions[a]:.3g} N < {s.min_actuator_tension:g} N '
                              f'at rest lengths {_mm(l0)}')
-        if not self.fs.holds_under_perturbation(passive, l0, eq, s.perturbation):
-            raise _PathError(f'the equilibrium at rest lengths {_mm(l0)} does not hold under '
-                             f'a {s.perturbation * 1000:g} mm nudge')
+
+    def _check_holds(self, waypoints):
+        """
+        Raise :class:`_PathError` unless every waypoint holds under the nudge.
+
+        The dearest check, so it runs once a route has passed every other (taut, no snap,
+        the goal's equilibrium): a refused route pays none of it.
+        """
+        s = self.settings
+        for w in waypoints:
+            if not self.fs.holds_under_perturbation(w.passive, w.l0, w.eq, s.perturbation):
+                raise _PathError(f'the equilibrium at rest lengths {_mm(w.l0)} does not hold '
+                                 f'under a {s.perturbation * 1000:g} mm nudge')
+
+    def _check_waypoint(self, eq, passive, l0):
+        """Raise :class:`_PathError` unless every actuator is taut and the nudge holds."""
+        self._check_taut(eq, l0)
+        self._check_holds([_Waypoint(l0, passive, eq)])
 
     # ------------------------------------------------------------------ goals
     def _solve_goal(self, goal, first):
@@ -449,6 +482,7 @@ class MotionPlanner:
                 for l0 in vias + [target]:
                     path += self._follow(path[-1], l0, first.passive)
                 if self._same(path[-1].eq, want):
+                    self._check_holds(path[1:])
                     return path
                 reasons.append(f'{name}: it ends on another equilibrium '
                                f'({_dist_mm(path[-1].eq, want)} mm from the goal\'s)')
@@ -495,6 +529,7 @@ class MotionPlanner:
         if not self._same(path[-1].eq, want):
             raise _PathError(f'it ends {_dist_mm(path[-1].eq, want)} mm from the goal\'s '
                              'equilibrium (another branch)')
+        self._check_holds(path[1:])
         return path
 
     def _pose_path(self, first, goal, result):

@@ -181,3 +181,31 @@ def test_cold_start_from_upright_finds_a_far_bend(paper, bend_deg):
     eq = ForwardStatics(paper.model).solve(doc['rest_lengths'], doc['actuator_rest_lengths'],
                                            paper.reference.config)
     assert np.abs(eq.positions - result.config.positions).max() <= 1e-6
+
+
+def test_quick_nudge_test_agrees_with_the_full_one():
+    """
+    The chord-step return of the nudge test answers as the full Newton return does.
+
+    Lengthening the prototype's three actuators together from upright slackens them; near
+    slack the equilibria stop holding under the 0.1 mm nudge (a nudge slackens an
+    actuator): both tests must call the same equilibria held and toppled.
+    """
+    from hedra_ik.ik_interface import solver_for
+    uik = solver_for('prototype')
+    fs, passive = uik.fs, uik.passive_l0
+    eq, l0 = uik.reference_eq, uik.reference_l0.copy()
+    targets = list(np.arange(0.3000, 0.3122, 0.0004)) + list(np.arange(0.3122, 0.3125, 1e-5))
+    answers = []
+    for value in targets:
+        new = np.full(3, value)
+        try:
+            eq = fs.solve_vectors(passive, new, fs.predict(eq, l0, new))
+        except ForwardStaticsError:
+            break  # slack: no stable equilibrium any more
+        l0 = new
+        quick = fs.holds_under_perturbation(passive, l0, eq, 1e-4)
+        full = fs.holds_under_perturbation(passive, l0, eq, 1e-4, quick=False)
+        answers.append((value, quick, full))
+    assert all(quick == full for _, quick, full in answers), answers
+    assert any(quick for _, quick, _ in answers) and not all(quick for _, quick, _ in answers)
