@@ -252,13 +252,17 @@ class MotionPlanner:
         self._trail = [self._reference]
 
     # ------------------------------------------------------------------ plans
-    def plan(self, start_actuator_rest_lengths, goal, speed_scale=None):
+    def plan(self, start_actuator_rest_lengths, goal, speed_scale=None, start_pose=None):
         """
         Plan from the current actuator rest lengths (the estimate) to a goal.
 
         :param start_actuator_rest_lengths: {actuator name: m}
         :param goal: :class:`MotionGoal`
         :param speed_scale: overrides the settings' ``speed_scale`` (0 < s <= 1)
+        :param start_pose: (position, quaternion xyzw) of the robot's pose estimate, or
+            None; the path starts from the equilibrium at the start rest lengths whose
+            end-effector is nearest it (the branch the robot is on, which need not be the
+            last plan's)
         :return: :class:`MotionPlan`: OK, UNREACHABLE (``nearest_pose``, no motion),
             INVALID_GOAL (bad goal, start or speed scale) or INFEASIBLE (no checked path
             along the branch)
@@ -273,7 +277,7 @@ class MotionPlanner:
             return self._empty('INVALID_GOAL', f'goal mode {goal.mode!r} is not one of '
                                f'{", ".join(MODES)}', t0)
         try:
-            first = self._locate(start)
+            first = self._locate(start, start_pose)
         except _PathError as exc:
             return self._empty('INFEASIBLE', f'no equilibrium at the start: {exc}', t0)
         result = self._solve_goal(goal, first)
@@ -342,14 +346,46 @@ class MotionPlanner:
                           result, None, time.perf_counter() - t0)
 
     # ------------------------------------------------------------------ branch following
-    def _locate(self, l0):
+    def _locate(self, l0, pose=None):
         """
         Return the waypoint of the robot at rest lengths ``l0``.
 
         Followed, in checked steps, from the nearest waypoint of the last path (cold: from
         upright). Snaps on the way are accepted here (the robot is wherever it went), never
-        in a plan.
+        in a plan. With a ``pose`` (position, quaternion) farther than ``jump_tolerance``
+        from that, the equilibria followed from upright and solved directly from the last
+        path's and the upright pose are candidates too; the nearest to ``pose`` wins.
         """
+        if pose is None:
+            return self._locate_on_trail(l0)
+        try:
+            found = self._locate_on_trail(l0)
+        except _PathError:
+            found = None
+        position = np.asarray(pose[0], dtype=float)
+
+        def off(w):
+            return float(np.linalg.norm(w.eq.ee_position - position))
+        if found is not None and off(found) <= self.settings.jump_tolerance:
+            return found
+        candidates = [] if found is None else [found]
+        ref = self._reference
+        try:
+            candidates += self._follow(ref, l0, ref.passive, strict=False)[-1:]
+        except _PathError:
+            pass
+        for start in [w.eq for w in self._trail[::max(1, len(self._trail) // 4)]] + [ref.eq]:
+            try:
+                eq = self.fs.solve_vectors(ref.passive, l0, start)
+            except ForwardStaticsError:
+                continue
+            candidates.append(_Waypoint(l0.copy(), ref.passive, eq))
+        if not candidates:
+            raise _PathError(f'no equilibrium at rest lengths {_mm(l0)}')
+        return min(candidates, key=off)
+
+    def _locate_on_trail(self, l0):
+        """Return the waypoint at ``l0`` followed from the last path (see :meth:`_locate`)."""
         near = min(self._trail, key=lambda w: float(np.max(np.abs(w.l0 - l0))))
         if float(np.max(np.abs(near.l0 - l0))) <= 1e-12:
             return near
@@ -420,7 +456,7 @@ class MotionPlanner:
                 if float(np.max(np.abs(target - l0))) > s.min_step:
                     todo.extend([target, 0.5 * (l0 + target)])
                     continue
-                if strict:
+                if strict and not self._returns(eq, new, passive, l0):
                     raise _PathError(f'snap-through at rest lengths {_mm(target)}: the '
                                      f'end-effector jumps {moved * 1000:.1f} mm')
             if strict:
@@ -429,6 +465,19 @@ class MotionPlanner:
             out.append(_Waypoint(target, passive, new))
             tangent = self._tangent(eq)
         return out
+
+    def _returns(self, old, new, passive, l0_back):
+        """
+        Tell whether a step that missed its prediction can be undone (no snap-through).
+
+        Forward statics back at ``l0_back`` warm-started from ``new`` finds ``old`` again
+        where the branch only bends fast; after a snap the other branch holds there too.
+        """
+        try:
+            back = self.fs.solve_vectors(passive, l0_back, new)
+        except ForwardStaticsError:
+            return False
+        return self._same(back, old)
 
     def _check_taut(self, eq, l0):
         """Raise :class:`_PathError` unless every actuator carries the minimum tension."""
