@@ -51,6 +51,7 @@ READ_TIMEOUT = 0.05  # the reader thread's read timeout, s (a stop also cancels 
 READ_BATCH = 16  # a read shorter than this waits READ_NAP for the rest of the frame
 READ_NAP = 0.0005  # s
 HOST_STALL = 0.03  # s between two check() calls beyond which the host itself was stalled
+REPLY_SLACK = 0.005  # s beyond the wire's round trip before a reply counts as overdue
 
 
 def write_all(port, data: bytes, timeout: float) -> None:
@@ -146,6 +147,7 @@ class SerialLink:
         self.serial_factory = serial_factory
         self.clock = clock
         self.write_timeout = max(0.1, self.timeout)  # s for one frame to leave the host
+        self.reply_due = self.timeout  # s after which a reply is overdue (set by the handshake)
         self.ser = None
         self.state = DISCONNECTED
         self.parser = p.FrameParser()
@@ -167,6 +169,7 @@ class SerialLink:
         self.board_resets = 0
         self.lost_count = 0
         self.bad_replies = 0  # valid frames that did not answer their request (retried)
+        self.longest_silence = 0.0  # s, the longest wait seen with no byte from the board
         self._parser_errors_before = 0  # errors of the parsers of earlier connections
         self.on_write: Optional[Callable[[bytes, float], None]] = None  # for benchmarks
         # Shared with the reader thread, guarded by _lock.
@@ -200,6 +203,19 @@ class SerialLink:
         """Count the requests written whose reply has not arrived (nor expired)."""
         with self._lock:
             return len(self._pending)
+
+    def awaiting(self) -> int:
+        """
+        Count the requests in flight whose reply is not overdue yet (written < reply_due ago).
+
+        A request the line corrupted on its way gets no reply at all; it stays in flight
+        (a late reply still matches) until ``timeout``, but it no longer holds back the next
+        request: an owner that caps ``awaiting()`` rather than ``in_flight`` keeps asking at
+        its own pace on a noisy line, so the board is heard within the silence bound.
+        """
+        now = self.clock()
+        with self._lock:
+            return sum(1 for e in self._pending.values() if now - e.sent_at < self.reply_due)
 
     # ------------------------------------------------------------------ connection
 
@@ -286,9 +302,17 @@ class SerialLink:
         self.hello = hello
         # The longest frame this board may send: its STATUS (PROTOCOL.md bounds it anyway).
         self.parser.max_payload = min(p.MAX_PAYLOAD, max(11, 8 + 10 * hello.motor_count))
+        self.reply_due = min(self.timeout, self.round_trip(hello) + REPLY_SLACK)
         status = self._transact(p.GetStatus())
         if not isinstance(status, p.Status):
             raise LinkLost(f'expected STATUS, got {status}')
+
+    def round_trip(self, hello: p.Hello) -> float:
+        """Seconds from writing the longest request to reading its STATUS, on the wire."""
+        n = hello.motor_count
+        wire = p.frame_size(p.SET_TARGETS, n, p.TARGETS_SPEEDS | p.TARGETS_CURRENTS) + \
+            p.frame_size(p.STATUS, n)
+        return wire * 10.0 / self.baud + 1.0 / max(1, hello.loop_hz)
 
     def _failed(self, why: str) -> None:
         self._close_port()
@@ -536,6 +560,7 @@ class SerialLink:
         # out), is slow, not lost: silence counts from its last frame, or its last bytes.
         quiet = max(waiting, self._last_bytes or waiting)
         silent = now - quiet - self._stalled_since(quiet)
+        self.longest_silence = max(self.longest_silence, silent)
         if silent > self.timeout * (self.retries + 1):
             return f'no reply for {silent * 1000:.0f} ms'
         garbled = max(waiting, self._last_heard or waiting)

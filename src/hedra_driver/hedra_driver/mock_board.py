@@ -17,7 +17,8 @@ reused on its own.
 Executable ``hedra-mock-board``: prints ``PTY <path>`` as its first line (flushed), then
 serves until stdin closes, SIGTERM, or its parent process dies.  Faults are given as flags
 (``--help``) or as lines on stdin, e.g. ``stall 1``, ``unstall 1``, ``driver-fault 0``,
-``driver-ok 0``, ``drop 0.05``, ``corrupt 0.01``, ``delay 30`` (ms), ``hangup 1.5`` (s,
+``driver-ok 0``, ``drop 0.05``, ``corrupt 0.01``, ``garble 8`` (the next 8 frames from the
+host fail their CRC), ``delay 30`` (ms), ``hangup 1.5`` (s,
 closes the pty and opens a new one, re-pointing ``--link``), ``silence 1.5`` (s, keeps the
 port but answers nothing), ``reboot``, ``protocol 2``, ``load 2 0.5``, ``glitch 0 500``.
 Each time a pty is (re)opened a ``PTY <path>`` line is printed.
@@ -76,7 +77,11 @@ class MockBoard:
         self.master: Optional[int] = None
         self._slave: Optional[int] = None
         self.path: Optional[str] = None
-        self.rng = random.Random(seed)
+        # One generator per direction, so that which bytes of each stream are dropped or
+        # corrupted depends on the seed and the byte's place in its stream only, not on how
+        # the two directions interleave in time: a seeded noisy line is the same line.
+        self.rng = random.Random(2 * seed)  # host -> board
+        self.tx_rng = random.Random(2 * seed + 1)  # board -> host
         self.drop_rate = 0.0
         self.corrupt_rate = 0.0
         self.reply_delay = 0.0
@@ -90,6 +95,7 @@ class MockBoard:
         self._tx_line = 0.0
         self._last_byte = 0.0
         self._silent_until = 0.0
+        self._garble = 0  # the next frames from the host to fail their CRC
         self._reopen_at: Optional[float] = None
         self._last_service = 0.0
         self._reboot_on_reopen = True
@@ -199,6 +205,11 @@ class MockBoard:
         with self._lock:
             self.drop_rate, self.corrupt_rate = float(drop), float(corrupt)
 
+    def garble_requests(self, count: int) -> None:
+        """Make the next ``count`` frames from the host fail their CRC (none is answered)."""
+        with self._lock:
+            self._garble = max(0, int(count))
+
     def set_reply_delay(self, seconds: float) -> None:
         """Hold every reply this long before sending it."""
         with self._lock:
@@ -251,16 +262,16 @@ class MockBoard:
         self._tx_line = start + len(data) * self.byte_time
         self._tx_queue.append((self._tx_line, data))
 
-    def _mangle(self, data: bytes) -> bytes:
+    def _mangle(self, data: bytes, rng: random.Random) -> bytes:
         if not self.drop_rate and not self.corrupt_rate:
             return data
         out = bytearray()
         for b in data:
-            r = self.rng.random()
+            r = rng.random()
             if r < self.drop_rate:
                 continue
             if r < self.drop_rate + self.corrupt_rate:
-                b ^= 1 << self.rng.randrange(8)
+                b ^= 1 << rng.randrange(8)
             out.append(b)
         return bytes(out)
 
@@ -319,7 +330,7 @@ class MockBoard:
         # The bytes finish arriving (at the baud rate) at _rx_line.  Frames are decoded now
         # but take effect, and are answered, as of that time: one wakeup less per cycle.
         self._rx_line = max(self._rx_line, now) + len(data) * self.byte_time
-        self._rx_queue.append((self._rx_line, self._mangle(data)))
+        self._rx_queue.append((self._rx_line, self._mangle(data, self.rng)))
         self._feed_chunks()
 
     def _feed_chunks(self) -> None:
@@ -338,6 +349,10 @@ class MockBoard:
 
     def _handle_frames(self, frames: List[p.Frame], now: float) -> None:
         for frame in frames:
+            if self._garble > 0:
+                self._garble -= 1
+                self.logic.count_rx_error()  # as a frame that failed its CRC: no reply
+                continue
             self.frames_received += 1
             if self.keep_requests:
                 self.requests.append(frame)
@@ -348,7 +363,7 @@ class MockBoard:
     def _write(self, now: float) -> None:
         while self._tx_queue and self._tx_queue[0][0] <= now:
             _, data = self._tx_queue.pop(0)
-            data = self._mangle(data)
+            data = self._mangle(data, self.tx_rng)
             try:
                 os.write(self.master, data)
                 self.frames_sent += 1
@@ -377,6 +392,8 @@ def apply_command(board: MockBoard, line: str) -> str:
             board.set_byte_faults(float(args[0]), board.corrupt_rate)
         elif cmd == 'corrupt':
             board.set_byte_faults(board.drop_rate, float(args[0]))
+        elif cmd == 'garble':
+            board.garble_requests(int(args[0]))
         elif cmd == 'delay':
             board.set_reply_delay(float(args[0]) / 1000.0)
         elif cmd == 'hangup':
@@ -416,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--hangup-at', type=float, nargs=2, metavar=('T', 'DURATION'),
                     help='close the pty T s after start, reopen DURATION s later')
     ap.add_argument('--reboot-at', type=float, metavar='T', help='reboot T s after start')
-    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--seed', type=int, default=0,
+                    help='seed of the dropped and corrupted bytes (one stream per direction)')
     ap.add_argument('--no-stdin', action='store_true',
                     help='do not read commands from stdin (and do not exit on its EOF)')
     return ap

@@ -23,10 +23,12 @@ from hedra_driver import safety
 from hedra_driver.link import CONNECTED, LinkError, LinkLost, NoReply, SerialLink
 from hedra_driver.mapping import ActuatorCalibration, Calibration
 
-# Requests written whose replies are still due (each STATUS takes 4.8 ms on the wire at
-# 115200 baud: these bound the reply backlog well inside reply_timeout).  A cycle tick writes
-# only below CYCLE_IN_FLIGHT; an accepted command is written at once below COMMAND_IN_FLIGHT,
-# else the next tick sends its targets.
+# Requests written whose replies are still due, not overdue (each STATUS takes 4.8 ms on the
+# wire at 115200 baud: these bound the reply backlog well inside reply_timeout).  A cycle tick
+# writes only below CYCLE_IN_FLIGHT; an accepted command is written at once below
+# COMMAND_IN_FLIGHT, else the next tick sends its targets.  Overdue requests (most likely
+# corrupted on their way to the board) do not count: on a noisy line the host keeps asking
+# every cycle instead of waiting out reply_timeout, so the board is heard.
 CYCLE_IN_FLIGHT = 2
 COMMAND_IN_FLIGHT = 4
 
@@ -293,7 +295,7 @@ class BoardSession:
             return out
         if self._service_link(now, out):
             if self.last_cycle is None or now - self.last_cycle >= 0.5 / self.settings.cycle_rate:
-                if link.in_flight < CYCLE_IN_FLIGHT:
+                if link.awaiting() < CYCLE_IN_FLIGHT:
                     self._send_cycle(now, out)
         out.frames_written = link.frames_sent - before
         return out
@@ -550,7 +552,7 @@ class BoardSession:
         """After an accepted command: write its targets at once (split-phase, no wait)."""
         before = self.link.frames_sent
         if self.link.connected and self._service_link(now, out) and self.safety.may_move \
-                and self.link.in_flight < COMMAND_IN_FLIGHT:
+                and self.link.awaiting() < COMMAND_IN_FLIGHT:
             self._send_cycle(now, out)
         written = self.link.frames_sent - before
         if written:

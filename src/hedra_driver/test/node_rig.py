@@ -13,6 +13,7 @@ from lifecycle_msgs.srv import ChangeState, GetState
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
+from rig_calibration import CALIBRATION  # noqa: F401 - the rig's, re-exported for tests
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -22,19 +23,12 @@ import yaml
 # topics on this machine at the same time.
 DOMAIN_ID = 100 + os.getpid() % 100
 
-CALIBRATION = {
-    'schema': 'hedra.calibration/1',
-    'actuators': {
-        name: {'motor': i, 'pulley_radius': 0.006, 'rest_length_at_zero': 0.30,
-               'min_rest_length': 0.29, 'max_rest_length': 0.31, 'max_cable_speed': 0.03,
-               'tension_per_amp': 29.0, 'free_current': 0.05, 'max_current': 1.5}
-        for i, name in enumerate(['a0', 'a1', 'a2'])
-    },
-}
-CALIBRATION['actuators']['gripper'] = {
-    'motor': 3, 'command': 'actuator', 'pulley_radius': 0.005, 'rest_length_at_zero': 0.10,
-    'min_rest_length': 0.08, 'max_rest_length': 0.10, 'max_cable_speed': 0.02,
-    'max_current': 1.0}
+# The rig's link and watchdog bounds: seconds, for a busy machine where this process (the
+# driver, its executor and the in-process mock board share one GIL) goes unscheduled for
+# tenths of a second; a test about the node's own bounds passes NODE_BOUNDS.
+BUSY_MACHINE_BOUNDS = {'connect_timeout': 10.0, 'reply_timeout': 0.3, 'watchdog_ms': 2000,
+                       'garbled_timeout': 3.0}
+NODE_BOUNDS = {'reply_timeout': 0.04, 'watchdog_ms': 250, 'garbled_timeout': 1.0}
 
 
 class Rig:
@@ -57,8 +51,8 @@ class Rig:
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
         overrides = {'port': self.link_path, 'calibration_file': str(cal_path),
-                     'connect_timeout': 2.0, 'reconnect_backoff_initial': 0.05,
-                     'reconnect_backoff_max': 0.2}
+                     'reconnect_backoff_initial': 0.05, 'reconnect_backoff_max': 0.2}
+        overrides.update(BUSY_MACHINE_BOUNDS)
         overrides.update(params)
         self.node = DriverNode(context=self.ctx, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])

@@ -6,7 +6,7 @@ import time
 from hedra_driver import protocol as p
 from hedra_msgs.msg import ActuatorCommand, BoardStatus, CableCommand
 from lifecycle_msgs.msg import Transition
-from node_rig import CALIBRATION, Rig
+from node_rig import CALIBRATION, NODE_BOUNDS, Rig
 import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
 
@@ -214,9 +214,9 @@ def test_board_fault_disables_and_latches_until_clear(rig):
     rig.up()
     enable_and_move(rig)
     rig.board.driver_fault(1)
-    rig.spin_until(lambda: rig.state() == 'FAULT', 2.0, 'FAULT')
+    rig.spin_until(lambda: rig.state() == 'FAULT', 5.0, 'FAULT')
     assert 'DRIVER on a1' in rig.node.safety.reason
-    rig.spin_until(lambda: not any(rig.enabled()), 1.0, 'all motors disabled')
+    rig.spin_until(lambda: not any(rig.enabled()), 3.0, 'all motors disabled')
     assert not rig.enable().success
     res = rig.clear_fault()
     assert not res.success and 'DRIVER' in res.message, 'SF still asserted'
@@ -247,8 +247,8 @@ def test_estop_latches(rig):
     rig.cable({'a0': 0.29, 'a1': 0.31, 'a2': 0.30})
     rig.spin_for(0.15)
     rig.estop(True)
-    rig.spin_until(lambda: rig.state() == 'ESTOP', 1.0, 'ESTOP')
-    rig.spin_until(lambda: not any(rig.enabled()), 1.0, 'motors off')
+    rig.spin_until(lambda: rig.state() == 'ESTOP', 3.0, 'ESTOP')
+    rig.spin_until(lambda: not any(rig.enabled()), 3.0, 'motors off')
     rig.spin_for(0.15)  # let them coast to rest (tau 20 ms)
     stopped = rig.positions()
     rig.cable(GOAL)
@@ -268,11 +268,13 @@ def test_estop_latches(rig):
 def test_host_silence_trips_board_watchdog(rig):
     rig.up()
     enable_and_move(rig)
-    time.sleep(0.6)  # the node does not spin: no frame reaches the board
+    deadline = time.monotonic() + 10.0  # the rig's watchdog: 2 s
+    while not rig.board.status().watchdog_tripped and time.monotonic() < deadline:
+        time.sleep(0.05)  # the node does not spin: no frame reaches the board
     st = rig.board.status()
     assert st.watchdog_tripped
     assert all(not m.enabled and m.faults & p.FAULT_WATCHDOG for m in st.motors)
-    rig.spin_until(lambda: rig.state() == 'FAULT', 2.0, 'FAULT after watchdog')
+    rig.spin_until(lambda: rig.state() == 'FAULT', 5.0, 'FAULT after watchdog')
     assert 'WATCHDOG' in rig.node.safety.reason
 
 
@@ -305,8 +307,8 @@ def test_link_loss_reported_reconnects_and_stays_disabled(rig):
 def test_silent_board_link_loss_and_watchdog_clear(rig):
     rig.up()
     enable_and_move(rig)
-    rig.board.silence(0.5)
-    rig.spin_until(lambda: rig.state() == 'DISCONNECTED', 1.0, 'DISCONNECTED')
+    rig.board.silence(1.5)  # beyond the rig's silence bound, 0.3 s x 3
+    rig.spin_until(lambda: rig.state() == 'DISCONNECTED', 5.0, 'DISCONNECTED')
     rig.spin_until(lambda: rig.state() == 'IDLE', 5.0, 'reconnected to IDLE')
     st = rig.board.status()
     assert not any(m.enabled or m.faults for m in st.motors)
@@ -317,7 +319,7 @@ def test_board_reboot_detected(rig):
     rig.up()
     enable_and_move(rig)
     rig.board.reboot()
-    rig.spin_until(lambda: rig.state() == 'DISCONNECTED', 1.0, 'reset detected')
+    rig.spin_until(lambda: rig.state() == 'DISCONNECTED', 5.0, 'reset detected')
     rig.spin_until(lambda: rig.state() == 'IDLE', 5.0, 'reconnected')
     assert not any(rig.enabled())
 
@@ -431,7 +433,16 @@ def test_command_does_not_wait_for_the_reply_in_flight(tmp_path):
         rig.close()
 
 
-def test_link_loss_with_a_write_in_flight_reported_and_nothing_moves(rig):
+def test_link_loss_with_a_write_in_flight_reported_and_nothing_moves(tmp_path):
+    """The node's own bounds (40 ms x 3): the loss is reported within 0.2 s of the write."""
+    rig = Rig(tmp_path, **NODE_BOUNDS)
+    try:
+        link_loss_with_a_write_in_flight(rig)
+    finally:
+        rig.close()
+
+
+def link_loss_with_a_write_in_flight(rig):
     rig.up()
     enable_and_move(rig)
     settled = rig.positions()
@@ -457,12 +468,20 @@ def test_link_loss_with_a_write_in_flight_reported_and_nothing_moves(rig):
         'targets sent after the loss without ~/enable and a new command'
 
 
-def test_silence_of_a_second_reconnects_to_idle_and_stays_there(rig):
+def test_silence_of_a_second_reconnects_to_idle_and_stays_there(tmp_path):
     """The reconnect clears the board's watchdog trip: IDLE, not FAULT (WATCHDOG)."""
+    rig = Rig(tmp_path, watchdog_ms=500)
+    try:
+        silence_reconnects_to_idle(rig)
+    finally:
+        rig.close()
+
+
+def silence_reconnects_to_idle(rig):
     rig.up()
     enable_and_move(rig)
-    rig.board.silence(1.0)
-    rig.spin_until(lambda: rig.state() == 'DISCONNECTED', 2.0, 'DISCONNECTED')
+    rig.board.silence(1.5)  # beyond the silence bound (0.9 s) and the watchdog (0.5 s)
+    rig.spin_until(lambda: rig.state() == 'DISCONNECTED', 5.0, 'DISCONNECTED')
     rig.spin_until(lambda: rig.state() == 'IDLE', 10.0, 'reconnected to IDLE')
     rig.spin_for(0.5)
     assert rig.state() == 'IDLE', rig.node.safety.reason

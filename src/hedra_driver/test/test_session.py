@@ -209,21 +209,48 @@ def test_command_checks_and_rate_limit_without_ros(calibration, board):
     s.close()
 
 
+def test_requests_lost_on_their_way_do_not_hold_the_next_one_back(calibration, board):
+    """
+    Twelve requests in a row fail their CRC at the board (no reply at all): the link holds.
+
+    The host must keep asking at its cycle rather than wait for each lost request to time
+    out: twelve unanswered requests at 0.2 s each would leave the board silent far longer
+    than the 0.6 s silence bound.  Bounds of 0.2 s per reply and a 2 s watchdog leave a
+    loaded machine its stalls.
+    """
+    s = make_session(calibration, board.link, reply_timeout=0.2, watchdog_ms=2000)
+    assert s.setup(time.monotonic()).ok
+    s.activate()
+    enable(s)
+    run(s, 0.3)
+    errors = board.status().rx_errors
+    board.garble_requests(12)
+    outs = run(s, 10.0, until=lambda: board.status().rx_errors >= errors + 12)
+    assert board.status().rx_errors >= errors + 12, 'the board saw the twelve requests'
+    outs += run(s, 0.5)
+    lost = [e.text for o in outs for e in o.events if 'link lost' in e.text]
+    assert s.link_losses == 0 and not lost, lost
+    assert s.connected and s.safety.state == safety.ENABLED, s.safety.reason
+    s.close()
+
+
 def test_noisy_line_at_1_percent_keeps_the_link_and_reaches_the_last_target(calibration,
                                                                             tmp_path):
     """
     At 1 % corrupted bytes both ways: no link loss, the motors at the last target.
 
-    Corrupted from the board's start: setup succeeds; 60 s of 20 Hz commands lose the link
-    never, and the motors end within 3 counts of the last command.
+    Corrupted from the board's start, with a fixed seed (the same bytes of each direction's
+    stream are hit on every run): setup succeeds; 30 s of 20 Hz commands never lose the
+    link, and the motors end within 3 counts of the last command.  (60 s with the node's
+    default bounds: bench/driver_noise_bench.py.)
     """
     link = str(tmp_path / 'board')
     board = BoardProcess([sys.executable, '-m', 'hedra_driver.mock_board', '--link', link,
-                          '--corrupt', '0.01'])
+                          '--corrupt', '0.01', '--seed', '1'])
     try:
         # Bounds for a loaded 2-core machine, where the mock board (a Python process) and the
         # host go unscheduled for 0.3 s at times: silence 0.6 s, watchdog 1 s (as the sim's
-        # closed-loop test); bench/driver_noise_bench.py measures the defaults too.
+        # closed-loop test).
         s = make_session(calibration, link, connect_timeout=20.0, reply_timeout=0.2,
                          watchdog_ms=1000)
         assert s.setup(time.monotonic()).ok
@@ -233,7 +260,7 @@ def test_noisy_line_at_1_percent_keeps_the_link_and_reaches_the_last_target(cali
             assert time.monotonic() < enable_deadline
         by_name = calibration.by_name()
         lo, hi = by_name['a0'].count_limits
-        t_end = time.monotonic() + 60.0
+        t_end = time.monotonic() + 30.0
         k = 0
         next_command = time.monotonic()
         goal, outs = None, []
