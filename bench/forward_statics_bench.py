@@ -366,13 +366,27 @@ def main():
                   f'{t_lo:.1f} / {t_hi:.1f} | {why} | {last:.1f} | {z_last:.1f} |')
         return
     load0 = os.getloadavg()
+    from tqdm import tqdm  # progress on stderr, one step per part: nothing inside the timing
+    bar = tqdm(total=4 if args.ros else 3, desc='forward_statics_bench', unit='part',
+               file=sys.stderr)
+    bar.set_postfix_str('forward statics')
     uik = UnderactuatedIK('prototype')
     lengths = trajectory(uik, args.samples)
     rows = []
     fw, fc, fs_scipy = bench_forward(uik, lengths, rows)
+    bar.update()
+    bar.set_postfix_str('underactuated IK')
     ik, ik_scipy, ik_cold = bench_ik(uik, trajectory(uik, args.goals), rows)
+    bar.update()
+    bar.set_postfix_str('pose estimate')
     bench_estimate(uik, lengths, rows)
-    ros = bench_ros(trajectory(uik, 500)) if args.ros else None
+    bar.update()
+    ros = None
+    if args.ros:
+        bar.set_postfix_str('estimate_node')
+        ros = bench_ros(trajectory(uik, 500))
+        bar.update()
+    bar.close()
     load1 = os.getloadavg()
     print(f'Machine: nproc {os.cpu_count()}, {platform.processor() or platform.machine()}, '
           f'Python {platform.python_version()}, numpy {np.__version__}; load average '

@@ -75,7 +75,9 @@ def run(count, seed):
     start = dict(zip(names, uik.reference_l0.tolist()))
     step_eq, step_l0 = uik.reference_eq, uik.reference_l0.copy()
     rows, paths = [], []
-    for k, point in enumerate(goals):
+    from tqdm import tqdm  # progress on stderr, updated between goals: nothing inside the timing
+    bar = tqdm(goals, desc='motion_bench plans', unit='goal', file=sys.stderr)
+    for k, point in enumerate(bar):
         goal = MotionGoal(tuple(point.ee_position.tolist()), tuple(point.ee_quat.tolist()), POSE)
         cpu = time.thread_time()
         plan = planner.plan(start, goal)
@@ -105,8 +107,8 @@ def run(count, seed):
             row['step_failure'] = exc.code
         row['step_ms'] = (time.perf_counter() - t1) * 1e3
         rows.append(row)
-        print(f'goal {k + 1}/{count}: {plan.code} {row["plan_ms"]:.1f} ms, step '
-              f'{row["step_error_mm"]:.2f} mm off', file=sys.stderr)
+        bar.set_postfix_str(f'{plan.code} {row["plan_ms"]:.0f} ms, step '
+                            f'{row["step_error_mm"]:.2f} mm off')
     del step_l0
     ok = [r for r in rows if r['code'] == 'OK']
     plan_ms = [r['plan_ms'] for r in rows]
@@ -190,7 +192,9 @@ def run_sim(goals, paths, count):
             time.sleep(0.05)
         codes = {v: k for k, v in vars(MoveTo.Result).items()
                  if k.isupper() and isinstance(v, int)}
-        for k, point in enumerate(goals[:count]):
+        from tqdm import tqdm  # progress on stderr, updated between goals
+        bar = tqdm(goals[:count], desc='motion_bench MoveTo', unit='goal', file=sys.stderr)
+        for k, point in enumerate(bar):
             goal = MoveTo.Goal(mode=MoveTo.Goal.MODE_POSE)
             goal.target.header.frame_id = 'hedra_base'
             pos, q = goal.target.pose.position, goal.target.pose.orientation
@@ -214,8 +218,8 @@ def run_sim(goals, paths, count):
                                                                    m.pose.position.z))
                                          for m in moving) * 1e3
             rows.append(row)
-            print(f'sim goal {k + 1}/{count}: {row["code"]} in {elapsed:.1f} s, truth '
-                  f'{row.get("truth_error_mm", float("nan")):.2f} mm off', file=sys.stderr)
+            bar.set_postfix_str(f'{row["code"]} in {elapsed:.1f} s, truth '
+                                f'{row.get("truth_error_mm", float("nan")):.2f} mm off')
     finally:
         graph.stop()
     return rows

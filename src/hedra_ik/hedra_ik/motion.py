@@ -406,10 +406,25 @@ class MotionPlanner:
         dxi = self.fs.rest_length_jacobian(eq)
         return dxi, (eq.ee_jacobian(self.model.h) @ dxi)[:3]
 
-    def _step(self, eq, tangent, passive, l0_from, l0_to):
-        """Return (equilibrium at l0_to warm-started from eq, predicted ee motion)."""
+    def _step(self, eq, tangent, passive, l0_from, l0_to, bend=None):
+        """
+        Return (equilibrium at l0_to warm-started from eq, first-order predicted ee motion).
+
+        :param bend: (d body poses / d rest lengths at the last waypoint, the rest-length
+            step from there to ``l0_from``): when the new step goes the same way, the
+            change of the tangent over the last step adds the second-order term of the
+            warm start (fewer Newton iterations; the first-order prediction still judges
+            the jump)
+        """
         change = l0_to - l0_from
-        new = self.fs.solve_vectors(passive, l0_to, self.fs.displace(eq, tangent[0] @ change))
+        dxi = tangent[0] @ change
+        if bend is not None:
+            last_tangent, last_change = bend
+            along = float(change @ last_change)
+            if along > 0.999 * float(np.linalg.norm(change) * np.linalg.norm(last_change)):
+                ratio = along / float(last_change @ last_change)
+                dxi = dxi + 0.5 * ratio * ((tangent[0] - last_tangent) @ change)
+        new = self.fs.solve_vectors(passive, l0_to, self.fs.displace(eq, dxi))
         return new, tangent[1] @ change
 
     def _jumped(self, old, new, predicted):
@@ -431,6 +446,7 @@ class MotionPlanner:
         todo = [l0 + (l0_to - l0) * (k / count) for k in range(count, 0, -1)]
         out = []
         tangent = self._tangent(eq)
+        bend = None
         while todo:
             target = todo.pop()
             # a step the tangent already predicts too long is halved before it is solved
@@ -441,7 +457,7 @@ class MotionPlanner:
                 todo.extend([target, 0.5 * (l0 + target)])
                 continue
             try:
-                new, predicted = self._step(eq, tangent, passive, l0, target)
+                new, predicted = self._step(eq, tangent, passive, l0, target, bend)
             except ForwardStaticsError as exc:
                 if float(np.max(np.abs(target - l0))) > s.min_step:
                     todo.extend([target, 0.5 * (l0 + target)])
@@ -461,9 +477,11 @@ class MotionPlanner:
                                      f'end-effector jumps {moved * 1000:.1f} mm')
             if strict:
                 self._check_taut(new, target)
+            last_tangent, last_l0 = tangent[0], l0
             eq, l0 = new, target
             out.append(_Waypoint(target, passive, new))
             tangent = self._tangent(eq)
+            bend = (last_tangent, l0 - last_l0)
         return out
 
     def _returns(self, old, new, passive, l0_back):
@@ -567,8 +585,7 @@ class MotionPlanner:
         mode = POSITION_TILT if goal.mode == POSE else goal.mode
         for k, (pos, quat) in enumerate(self._intermediate_goals(first, goal, result)):
             last = path[-1]
-            self.solver.seed(last.eq, last.l0)
-            mid = self.solver.solve_pose(pos.tolist(), quat.tolist(), mode=mode)
+            mid = self.solver.solve_from(last.eq, last.l0, pos.tolist(), quat.tolist(), mode)
             if not mid.has_solution:
                 raise _PathError(f'intermediate goal {k + 1}: {mid.message}')
             target = np.asarray(mid.statics.actuator_rest_lengths, dtype=float)

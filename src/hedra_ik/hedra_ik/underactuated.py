@@ -726,6 +726,31 @@ class UnderactuatedIK:
             result = self._twist_free(result, target, start)
         return result
 
+    def solve_from(self, equilibrium, actuator_rest_lengths, position, orientation_xyzw,
+                   mode=POSE, position_tolerance=None, angle_tolerance=None):
+        """
+        Solve a goal from one known equilibrium only: a continuation step.
+
+        Levenberg-Marquardt from ``equilibrium`` (at ``actuator_rest_lengths``), with the
+        same branch-jump check, tension floor and nudge test as :meth:`solve_pose`, but no
+        other start (no reach atlas, no upright restart): an intermediate goal of a path
+        is wanted where the path's branch comes nearest, not wherever the robot could.
+
+        :return: :class:`IKResult` as :meth:`solve_pose`
+        """
+        start = time.perf_counter()
+        target, err = self._target(position, orientation_xyzw, BASE_FRAME, mode,
+                                   position_tolerance, angle_tolerance)
+        if err:
+            return IKResult.invalid(err, position, orientation_xyzw, self.model, start,
+                                    ik='underactuated')
+        l0 = np.array(actuator_rest_lengths, dtype=float).reshape(-1)
+        try:
+            eq, l0, iters, path = self._lm(l0, equilibrium, target)
+        except ForwardStaticsError as exc:
+            return self._failure(exc, target, start)
+        return self._finish(eq, l0, iters, target, start, path)
+
     def _twist_free(self, result, target, start):
         """
         Retry an UNREACHABLE pose goal with its twist free (position and z axis alone).
