@@ -136,7 +136,7 @@ estimate_node:
 motion_node:
   ros__parameters:
     profile: paper_sim          # hedra_ik profile of the planner (= ik_node's)
-    calibration_file: paper_sim_calibration.yaml  # cable speeds (max_cable_speed); a bare
+    calibration_file: paper_sim_calibration.yaml  # cable speeds and travel limits; a bare
                                 # name is looked up like driver_node's
     stream_rate: 50.0           # Hz, CableCommands along the plan (motion)
     feedback_rate: 10.0         # Hz, MoveTo feedback (motion)

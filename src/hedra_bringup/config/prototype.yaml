@@ -113,7 +113,7 @@ estimate_node:
 motion_node:
   ros__parameters:
     profile: prototype          # hedra_ik profile of the planner (= ik_node's)
-    calibration_file: prototype_calibration.yaml  # cable speeds (max_cable_speed); a bare
+    calibration_file: prototype_calibration.yaml  # cable speeds and travel limits; a bare
                                 # name is looked up like driver_node's
     stream_rate: 50.0           # Hz, CableCommands along the plan (motion)
     feedback_rate: 10.0         # Hz, MoveTo feedback (motion)

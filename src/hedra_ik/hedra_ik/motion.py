@@ -85,6 +85,10 @@ class MotionSettings:
     :ivar max_ee_step: a step that moves the end-effector farther is halved (down to
         ``min_step``): waypoints dense where the robot moves fast, m
     :ivar squeeze: common shortening of the detour through a contracted midpoint, m
+    :ivar travel: ``{name: (shortest, longest)}`` rest lengths the drive train can wind to
+        (the driver calibration's travel limits), m, for actuators and (force-density IK)
+        cables; a name not in it is unbounded. The driver clamps a command outside them,
+        which would leave the planned branch, so no plan goes there.
     """
 
     min_actuator_tension: float
@@ -99,6 +103,7 @@ class MotionSettings:
     same_equilibrium: float = 1e-4
     max_ee_step: float = 0.005
     squeeze: float = 0.006
+    travel: dict = None
 
     @classmethod
     def for_model(cls, model, max_speeds, **knobs):
@@ -221,6 +226,8 @@ class MotionPlanner:
             eq = self.fs.solve_vectors(passive, act, ref.config)
             self._reference = _Waypoint(act, passive, eq)
         self.speeds = np.array([float(settings.max_speeds[a]) for a in self.names])
+        self._travel = _travel_arrays(settings.travel, self.names)
+        self._cable_travel = _travel_arrays(settings.travel, self.model.cable_names)
         self._trail = [self._reference]  # the last plan's waypoints (where the robot went)
 
     def _check_settings(self, s):
@@ -246,6 +253,14 @@ class MotionPlanner:
                                  f'got {v!r}')
         if s.min_step > s.max_step:
             raise ValueError('motion settings: min_step must be <= max_step')
+        for name, span in (s.travel or {}).items():
+            try:
+                low, high = (float(v) for v in span)
+            except (TypeError, ValueError):
+                low = high = math.nan
+            if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low < high):
+                raise ValueError(f'motion settings: travel[{name!r}] must be (shortest, '
+                                 f'longest) with 0 < shortest < longest, got {span!r}')
 
     def reset(self):
         """Forget the last path: the next plan starts on the branch reached from upright."""
@@ -290,6 +305,10 @@ class MotionPlanner:
             if pose is not None:
                 plan.nearest_pose = (tuple(pose['position']), tuple(pose['orientation_xyzw']))
             return plan
+        target = np.asarray(result.statics.actuator_rest_lengths, dtype=float)
+        outside = _outside_travel(target[None, :], self._travel, self.names)
+        if outside:  # the goal's equilibrium needs more cable than the drive train winds
+            return self._empty('UNREACHABLE', f'goal unreachable: {outside}', t0, result)
         try:
             path = self._path_to_goal(first, goal, result)
         except _PathError as exc:
@@ -449,6 +468,9 @@ class MotionPlanner:
         bend = None
         while todo:
             target = todo.pop()
+            outside = strict and _outside_travel(target[None, :], self._travel, self.names)
+            if outside:
+                raise _PathError(outside)
             # a step the tangent already predicts too long is halved before it is solved
             # (it would be after); the solved motion still decides
             if float(np.max(np.abs(target - l0))) > s.min_step and \
@@ -639,6 +661,12 @@ class MotionPlanner:
         if not self.underactuated:  # the force-density IK commands every cable
             cables = np.array([solution_rest_lengths(self.model, w.passive, w.l0, w.eq)
                                for w in path])
+        outside = _outside_travel(l0, self._travel, self.names)
+        if not outside and cables is not None:
+            outside = _outside_travel(cables, self._cable_travel, self.model.cable_names)
+        if outside:
+            return self._empty('INFEASIBLE', f'no path within the travel limits: {outside}',
+                               t0, result)
         ee = np.array([eq.ee_position for eq in eqs])
         jumps = np.linalg.norm(np.diff(ee, axis=0), axis=1) if len(ee) > 1 else np.zeros(1)
         plan = MotionPlan('OK', '', list(self.names), times, l0, cables, ee,
@@ -649,6 +677,25 @@ class MotionPlanner:
                            'largest_ee_step': float(np.max(jumps)), 'waypoints': len(path)})
         self._trail = path
         return plan
+
+
+def _travel_arrays(travel, names):
+    """Return (shortest, longest) rest lengths over ``names``, unbounded where not given."""
+    travel = travel or {}
+    low = np.array([float(travel[n][0]) if n in travel else -np.inf for n in names])
+    high = np.array([float(travel[n][1]) if n in travel else np.inf for n in names])
+    return low, high
+
+
+def _outside_travel(rows, bounds, names):
+    """Return '' or which rest length of ``rows`` (K, n) leaves its travel, and by how much."""
+    low, high = bounds
+    bad = (rows < low - 1e-9) | (rows > high + 1e-9)
+    if not bad.any():
+        return ''
+    k, j = np.argwhere(bad)[0]
+    return (f'{names[j]} would need a rest length of {rows[k, j] * 1000:.1f} mm, outside '
+            f'its travel {low[j] * 1000:.1f} ... {high[j] * 1000:.1f} mm')
 
 
 def _slerp(q0, q1, w):

@@ -82,21 +82,37 @@ FLOAT_PARAMETERS = {
 STRING_PARAMETERS = {
     'profile': ('paper_sim', 'hedra_ik profile: built-in name (paper_sim, prototype) or a '
                 'YAML path'),
-    'calibration_file': ('', 'hedra_driver calibration YAML whose max_cable_speed bounds each '
-                         'actuator (empty: max_cable_speed for every actuator)'),
+    'calibration_file': ('', 'hedra_driver calibration YAML: its max_cable_speed bounds each '
+                         'actuator\'s speed and its min/max_rest_length the travel no plan '
+                         'leaves (empty: max_cable_speed for every actuator, no travel '
+                         'limit)'),
 }
 
 
-def cable_speeds(calibration_file, actuator_names, default):
-    """Return ``{actuator: m/s}``: the calibration's ``max_cable_speed``, else ``default``."""
+def drive_train(calibration_file, actuator_names, default_speed):
+    """
+    Return (``{actuator: m/s}``, ``{name: (shortest, longest)}``) from the driver calibration.
+
+    Speeds are the calibration's ``max_cable_speed`` (else ``default_speed``); travel is
+    every calibrated motor's ``min_rest_length`` .. ``max_rest_length`` (empty without a
+    calibration: the driver then has none either).
+    """
     if not calibration_file:
-        return {name: float(default) for name in actuator_names}
+        return {name: float(default_speed) for name in actuator_names}, {}
     from hedra_driver.mapping import load_calibration
     by_name = load_calibration(calibration_file).by_name()
     missing = [n for n in actuator_names if n not in by_name]
     if missing:
         raise ValueError(f'{calibration_file}: no actuator {", ".join(missing)}')
-    return {n: float(by_name[n].max_cable_speed) for n in actuator_names}
+    speeds = {n: float(by_name[n].max_cable_speed) for n in actuator_names}
+    travel = {n: (float(a.min_rest_length), float(a.max_rest_length))
+              for n, a in by_name.items()}
+    return speeds, travel
+
+
+def _travel_text(travel, names):
+    spans = [f'{travel[n][0] * 1000:.0f}..{travel[n][1] * 1000:.0f}' for n in names if n in travel]
+    return f'{", ".join(spans)} mm' if spans else 'unbounded'
 
 
 def _pose(position, quat):
@@ -123,9 +139,10 @@ class MotionNode(Node):
         p = self._param
         self.model = solver_for(p('profile')).model  # refuses a bad profile here
         self.actuator_names = list(self.model.actuator_names)
-        speeds = cable_speeds(p('calibration_file'), self.actuator_names,
-                              p('max_cable_speed'))
-        self.planner = PlannerProcess(p('profile'), speeds, p('min_actuator_tension'))
+        speeds, travel = drive_train(p('calibration_file'), self.actuator_names,
+                                     p('max_cable_speed'))
+        self.planner = PlannerProcess(p('profile'), speeds, p('min_actuator_tension'),
+                                      travel)
         try:
             self.planner.wait_ready(timeout=300.0)
         except Exception:
@@ -172,7 +189,8 @@ class MotionNode(Node):
         self.get_logger().info(
             f'motion_node ready: profile {self.model.name}, actuators '
             f'{", ".join(self.actuator_names)}, cable speeds '
-            f'{", ".join(f"{v:g}" for v in speeds.values())} m/s, stream '
+            f'{", ".join(f"{v:g}" for v in speeds.values())} m/s, travel '
+            f'{_travel_text(travel, self.actuator_names)}, stream '
             f'{p("stream_rate"):g} Hz')
 
     def _param(self, name):

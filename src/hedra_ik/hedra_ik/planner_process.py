@@ -58,15 +58,17 @@ def _read(fd, deadline=None):
 class PlannerProcess:
     """A :class:`hedra_ik.motion.MotionPlanner` in a child process (see the module)."""
 
-    def __init__(self, profile, max_speeds, min_actuator_tension):
+    def __init__(self, profile, max_speeds, min_actuator_tension, travel=None):
         """
         Start the child; it builds the IK of ``profile`` and the planner.
 
         :param max_speeds: ``{actuator: m/s}`` cable speeds
         :param min_actuator_tension: N, every waypoint keeps every actuator this taut
+        :param travel: ``{name: (shortest, longest)}`` rest lengths, m, or None (unbounded)
         """
         self._lock = threading.Lock()
-        self._setup = (profile, dict(max_speeds), float(min_actuator_tension))
+        self._setup = (profile, dict(max_speeds), float(min_actuator_tension),
+                       dict(travel or {}))
         self._proc = None
         self._start()
 
@@ -132,7 +134,7 @@ def _serve():
     sys.stdout = sys.stderr  # nothing but answers on the pipe
     fd = stdin.fileno()
     try:
-        profile, max_speeds, min_tension = _read(fd)
+        profile, max_speeds, min_tension, travel = _read(fd)
     except PlannerProcessError:
         return
     try:
@@ -140,7 +142,7 @@ def _serve():
         from hedra_ik.motion import MotionPlanner, MotionSettings
         solver = solver_for(profile).warm_up()
         planner = MotionPlanner(solver, MotionSettings.for_model(
-            solver.model, max_speeds, min_actuator_tension=min_tension))
+            solver.model, max_speeds, min_actuator_tension=min_tension, travel=travel))
     except Exception as exc:  # noqa: B902 - reported to the parent, which refuses to start
         _write(stdout, (False, f'{type(exc).__name__}: {exc}'))
         return

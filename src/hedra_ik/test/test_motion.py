@@ -156,6 +156,39 @@ def test_plan_to_actuators_refuses_a_slack_path(uik, planner):
     _assert_no_motion(slack)
 
 
+def test_no_plan_leaves_the_travel_limits(uik):
+    """
+    A goal whose equilibrium needs more cable than the drive train winds is UNREACHABLE.
+
+    The driver would clamp such a command, leaving the planned branch on the way.
+    """
+    speeds = {a: SPEED for a in uik.model.actuator_names}
+    target = uik.reference_l0 - 0.03 * np.cos(ANGLES) - 0.004  # a1, a2 pay out 11 mm
+    eq = _ramp(uik, target)
+    goal = MotionGoal(tuple(eq.ee_position), None, POSITION)
+    start = _named(uik, uik.reference_l0)
+    free = MotionPlanner(uik, MotionSettings.for_model(uik.model, speeds)).plan(start, goal)
+    longest = free.actuator_rest_lengths.max(axis=0)
+    assert free.code == 'OK' and longest.max() > uik.reference_l0.max() + 0.005
+    # travel ending 2 mm short of what the goal needs on the actuator that pays out most
+    j = int(np.argmax(longest - uik.reference_l0))
+    name = uik.model.actuator_names[j]
+    travel = {a: (0.2, 0.4) for a in uik.model.actuator_names}
+    travel[name] = (0.2, float(longest[j]) - 0.002)
+    bounded = MotionPlanner(uik, MotionSettings.for_model(uik.model, speeds, travel=travel))
+    plan = bounded.plan(start, goal)
+    assert plan.code == 'UNREACHABLE' and name in plan.message and 'travel' in plan.message
+    _assert_no_motion(plan)
+    # with room for the whole path, the same goal is planned and stays inside
+    travel[name] = (0.2, float(longest[j]) + 0.002)
+    roomy = MotionPlanner(uik, MotionSettings.for_model(uik.model, speeds, travel=travel))
+    plan = roomy.plan(start, goal)
+    _check_plan(roomy, plan)
+    assert plan.actuator_rest_lengths[:, j].max() <= travel[name][1]
+    with pytest.raises(ValueError, match='travel'):
+        MotionPlanner(uik, MotionSettings.for_model(uik.model, speeds, travel={'a0': (0.3, 0.2)}))
+
+
 def test_settings_are_checked(uik):
     speeds = {a: SPEED for a in uik.model.actuator_names}
     with pytest.raises(ValueError, match='a2'):
