@@ -362,6 +362,33 @@ class ForwardStatics:
             self._hessian(ev, rel, gr, taut_p, act_taut)
         return ev
 
+    def gradients(self, rotations, positions, l0, act_l0):
+        """
+        Return the energy gradients of several configurations at once, (B, 6(N-1)).
+
+        The same gradient as :meth:`evaluate` (net force and moment on every free body,
+        negated) for body poses ``rotations`` (B, N, 3, 3) and ``positions`` (B, N, 3):
+        one pass of array operations for the whole batch.
+        """
+        batch = len(positions)
+        rel = self._nodes_local @ rotations.transpose(0, 1, 3, 2)  # (B, N, 4, 3)
+        nodes = (rel + positions[:, :, None, :]).reshape(batch, -1, 3)
+        d = self._incidence_t @ nodes
+        lengths = np.sqrt(np.einsum('bij,bij->bi', d, d))
+        units = d / lengths[:, :, None]
+        sp = np.maximum(lengths - l0, 0.0) * self.passive
+        sa = np.maximum(lengths @ self.route.T - act_l0, 0.0)
+        t = self.stiffness * sp + (self.act_k * sa)[:, self._owner0] * self._active
+        gxb = (self.incidence @ (t[:, :, None] * units) - self.loads).reshape(
+            batch, self.n, 4, 3)
+        grad = np.empty((batch, self.n - 1, 6))
+        grad[:, :, :3] = gxb[:, 1:].sum(axis=2)
+        gr = np.einsum('bkni,bknj->bkij', gxb[:, 1:], rel[:, 1:])
+        grad[:, :, 3] = gr[:, :, 2, 1] - gr[:, :, 1, 2]
+        grad[:, :, 4] = gr[:, :, 0, 2] - gr[:, :, 2, 0]
+        grad[:, :, 5] = gr[:, :, 1, 0] - gr[:, :, 0, 1]
+        return grad.reshape(batch, -1)
+
     def _hessian(self, ev, rel, gr, taut_p, act_taut):
         """
         Exact Hessian in (dp, w) per free body, and dL_a/dxi.
@@ -594,9 +621,11 @@ class ForwardStatics:
                     reach * float(np.max(np.linalg.norm(shape[:, 1], axis=1))), 1e-300)
         step = (size / scale) * mode
         act_l0 = np.asarray(act_l0, dtype=float)
-        for sign in (1.0, -1.0):
-            start = self.displace(result, sign * step)
-            if quick and self._chord_returns(l0, act_l0, result, start, tol):
+        starts = [self.displace(result, sign * step) for sign in (1.0, -1.0)]
+        returned = self._chord_returns(l0, act_l0, result, starts, tol) if quick \
+            else [False, False]
+        for start, done in zip(starts, returned):
+            if done:
                 continue
             try:  # a return takes a few iterations; a long search is a fall
                 back = self.solve_vectors(l0, act_l0, start, max_iter=min(self.max_iter, 40))
@@ -616,50 +645,57 @@ class ForwardStatics:
             return vectors[:, 0]
         return v[:, 0]
 
-    def _factor(self, result):
+    def _chord_returns(self, l0, act_l0, result, starts, tol, max_iter=12, rate=0.5):
+        """
+        Return, per start pose, True when chord steps from it settle back onto ``result``.
+
+        Chord steps ``-H^-1 g`` with the equilibrium's own factorised Hessian ``H``
+        (gradients only; all starts in one batch). A start counts as returned once its
+        largest net force and moment are within the tolerances with its end-effector
+        within ``tol`` of the equilibrium's, the steps having shrunk the residual (both
+        against their tolerances) by ``rate`` every two steps and never let it grow.
+        Anything else is False (undecided: the caller's full solve decides).
+        """
+        out = [False] * len(starts)
         chol = result.chol
         if chol is None:
             chol, info = dpotrf(result.hessian, lower=0, clean=0)
             if info != 0:
-                return None
+                return out
             result.chol = chol
-        return chol
-
-    def _chord(self, l0, act_l0, chol, start, max_iter=12, rate=0.5):
-        """
-        Return (rotations, positions, evaluation) where chord steps converge, else None.
-
-        Chord steps ``-H0^-1 g`` with one factorised Hessian ``H0`` (gradients only). They
-        are accepted only while every two steps shrink the largest net force and moment
-        (combined) by ``rate`` (the largest component alternates) and no step lets it grow:
-        a stalling or growing residual returns None.
-        """
-        rot, pos = start
-        ev = self.evaluate(rot, pos, l0, act_l0, hessian=False)
-        sizes = [math.inf, math.inf]
+        rot = np.array([r for r, _ in starts])
+        pos = np.array([p for _, p in starts])
+        live = list(range(len(starts)))
+        sizes = [[math.inf, math.inf] for _ in starts]
         for _ in range(max_iter + 1):
-            force, moment = self._residuals(ev.gradient)
-            if force <= self.force_tol and moment <= self.moment_tol:
-                return rot, pos, ev
-            size = max(force / self.force_tol, moment / self.moment_tol)
-            if size > rate * sizes[-2] or size > sizes[-1] or not math.isfinite(size):
-                return None
-            sizes.append(size)
-            step = dpotrs(chol, -ev.gradient, lower=0)[0]
-            rot, pos = self._apply(rot, pos, self._clip(step))
-            ev = self.evaluate(rot, pos, l0, act_l0, hessian=False)
-        return None
-
-    def _chord_returns(self, l0, act_l0, result, start, tol):
-        chol = self._factor(result)
-        if chol is None:
-            return False
-        found = self._chord(l0, act_l0, chol, start)
-        if found is None:
-            return False
-        rot, pos, _ = found
-        ee = pos[-1] + rot[-1][:, 2] * self.model.h
-        return float(np.linalg.norm(ee - result.ee_position)) <= tol
+            grads = self.gradients(rot[live], pos[live], l0, act_l0)
+            keep = []
+            for j, g in zip(live, grads):
+                force, moment = self._residuals(g)
+                if force <= self.force_tol and moment <= self.moment_tol:
+                    ee = pos[j, -1] + rot[j, -1][:, 2] * self.model.h
+                    out[j] = float(np.linalg.norm(ee - result.ee_position)) <= tol
+                    continue
+                size = max(force / self.force_tol, moment / self.moment_tol)
+                hist = sizes[j]
+                if size > rate * hist[-2] or size > hist[-1] or not math.isfinite(size):
+                    continue
+                hist.append(size)
+                keep.append((j, g))
+            if not keep:
+                return out
+            live = [j for j, _ in keep]
+            steps = dpotrs(chol, -np.array([g for _, g in keep]).T, lower=0)[0].T
+            # the trust region of _clip, per start, and the update of _apply, batched
+            steps = steps.reshape(len(live), -1, 2, 3)
+            sq = np.einsum('bkij,bkij->bki', steps, steps).max(axis=1)
+            factor = np.minimum(1.0, np.minimum(
+                self.max_step / np.maximum(np.sqrt(sq[:, 0]), 1e-300),
+                self.max_rotation / np.maximum(np.sqrt(sq[:, 1]), 1e-300)))
+            steps = steps * factor[:, None, None, None]
+            pos[live, 1:] += steps[:, :, 0]
+            rot[live, 1:] = exp_so3(steps[:, :, 1]) @ rot[live, 1:]
+        return out
 
     # ------------------------------------------------------------------ sensitivities
     def rest_length_jacobian(self, result):

@@ -209,3 +209,19 @@ def test_quick_nudge_test_agrees_with_the_full_one():
         answers.append((value, quick, full))
     assert all(quick == full for _, quick, full in answers), answers
     assert any(quick for _, quick, _ in answers) and not all(quick for _, quick, _ in answers)
+
+
+def test_batched_gradients_are_the_single_ones():
+    """``gradients`` (several poses at once) gives ``evaluate``'s gradient for each."""
+    from hedra_ik.ik_interface import solver_for
+    uik = solver_for('prototype')
+    fs, eq = uik.fs, uik.reference_eq
+    # a0 slack in every pose, a2 in some, 10-14 passive cables slack: the switches count
+    act = uik.reference_l0 + np.array([0.01, -0.02, 0.004])
+    poses = [_perturbed(eq, seed) for seed in range(4)]
+    rot = np.array([r for r, _ in poses])
+    pos = np.array([p for _, p in poses])
+    batch = fs.gradients(rot, pos, uik.passive_l0, act)
+    for k, (r, p) in enumerate(poses):
+        one = fs.evaluate(r, p, uik.passive_l0, act, hessian=False).gradient
+        assert np.allclose(batch[k], one, rtol=0.0, atol=1e-12 * np.abs(one).max())
