@@ -4,8 +4,8 @@ Motion planner core: from where the robot is to a goal along its branch of equil
 The prototype's equilibria depend on the path (the same actuator rest lengths can hold it
 in more than one pose), so a far goal is never sent as one step: the planner moves the
 rest lengths in small steps from the current ones, solving forward statics warm-started
-(first-order predicted) from the last equilibrium at every waypoint, exactly as a slowly
-moving robot would settle. Every waypoint is
+(predicted from the tangent, to second order along a line) from the last equilibrium at
+every waypoint, exactly as a slowly moving robot would settle. Every waypoint is
 
 - a forward-statics equilibrium whose reduced Hessian is positive definite and that comes
   back after a nudge of ``perturbation`` m along its softest mode (both signs);
@@ -24,8 +24,8 @@ through the midpoint shortened by ``squeeze`` (every tension rises), then throug
 upright reference rest lengths (the IK's starts are ramps from upright, so its answers
 lie on such lines); failing that, the
 goal is approached by homotopy: intermediate goals interpolated from the start pose to
-the goal, each solved by the IK warm-started from the last waypoint, joined by straight
-checked segments. For a fully actuated robot (:class:`hedra_ik.solver.IKSolver`,
+the goal, each solved by the IK from the last waypoint only, joined by straight checked
+segments. For a fully actuated robot (:class:`hedra_ik.solver.IKSolver`,
 ``paper_sim``) the force-density IK gives the waypoints of an interpolated pose path, and
 forward statics checks each (equilibrium, stability, no jump, tension).
 
