@@ -131,6 +131,15 @@ def test_status_once_shows_link_state_and_every_motor(graph):
     assert 'position' in text and 'current' in text and 'faults' in text
 
 
+def test_status_into_a_closed_pipe_stops_quietly(graph):
+    """`hedra status --once | head -1`: a reader that went away is no traceback."""
+    proc = subprocess.Popen(hedra_command() + ['status', '--once', '--timeout', '20'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # every write now fails with EPIPE
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and 'Traceback' not in err, err
+
+
 def test_enable_estop_release_clear_fault_home_disable(graph):
     out = hedra('enable')
     assert out.returncode == 0, out.stderr

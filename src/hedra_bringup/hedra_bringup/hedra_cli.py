@@ -323,6 +323,11 @@ def main(argv=None):
         return EXIT_FAILURE
     except KeyboardInterrupt:
         return EXIT_OK
+    except BrokenPipeError:
+        # the reader went away (`hedra echo ... | head`): stop quietly, as Unix tools do;
+        # stdout points at /dev/null so that the interpreter's final flush cannot fail
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     return EXIT_OK if code is None else code
 
 
