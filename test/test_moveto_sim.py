@@ -51,6 +51,10 @@ POINT = (-0.02, 0.01, 0.01)
 # as a lost link here.
 LOADED_MACHINE = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
 LOADED_MACHINE_MOTION = {'state_timeout': 2.0, 'estimate_timeout': 2.0}  # likewise
+# The simulation's motor currents measure the model's tensions: REACHED waits until they
+# match the estimate's (the bodies at rest), and a lasting mismatch relocates the estimate.
+AT_REST = {'tension_tolerance': 0.5, 'settle_time': 0.6}
+BRANCH_CHECK = {'branch_residual': 1.0}
 CHANGES = ((0.0, 0.0, 0.0), BIG, SMALL, POINT)
 
 
@@ -147,7 +151,8 @@ def robot(tmp_path_factory):
     graph = HedraGraph('prototype', 'sim', enable=True, extra_nodes=[client],
                        log_dir=str(tmp_path_factory.mktemp('moveto_sim')),
                        overrides={'driver_node': LOADED_MACHINE,
-                                  'motion_node': LOADED_MACHINE_MOTION})
+                                  'motion_node': {**LOADED_MACHINE_MOTION, **AT_REST},
+                                  'estimate_node': BRANCH_CHECK})
     graph.start()
     try:
         c = holder['client']
@@ -256,22 +261,37 @@ def test_a_tilt_of_more_than_40_degrees_is_reached_on_its_branch(robot):
     assert tilt_of(quat) >= math.radians(40.0)
     t0 = time.monotonic()
     result = go(client, goal_msg(position, quat))
+    t_result = client.get_clock().now().nanoseconds * 1e-9
     assert result.code == MoveTo.Result.REACHED, result.message
     speeds = moveto_speeds(commands_for(client, position))
     assert max(speeds) <= 0.3 * MAX_SPEED * 1.2, max(speeds)  # the default speed scale
     assert result.position_error <= 1e-3 and result.angle_error <= math.radians(0.5)
 
-    # The estimate follows the encoders; the simulated bodies settle after the motors (and
-    # the simulation may run behind the wall clock on a loaded machine): the ground truth
-    # must arrive within tolerance and stay there.
-    def truth_error():
-        pose = client.truth[-1][1].pose
+    def truth_error(sample=None):
+        pose = (sample or client.truth[-1])[1].pose
         p, q = pose.position, pose.orientation
         z = quat_to_matrix((q.x, q.y, q.z, q.w))[:, 2] @ quat_to_matrix(quat)[:, 2]
         return (float(np.linalg.norm(np.array([p.x, p.y, p.z]) - position)),
                 math.acos(min(1.0, float(z))))
 
-    inside = {}
+    # REACHED means the robot is there: the estimate follows the encoders, the bodies lag
+    # the motors (~2 s on this bend, 65 mm short when the motors stop), and REACHED waits
+    # for the measured tensions to match the estimate's. The first ground truth stamped
+    # after it (the simulation stamps each pose when it publishes it):
+    def after():
+        return [sample for sample in list(client.truth) if stamp_of(sample[1]) >= t_result]
+    wait_for(after, 10.0, 'ground truth')
+    first = after()[0]
+    error = truth_error(first)
+    fp, tp = result.final_pose.pose.position, first[1].pose.position
+    behind = float(np.linalg.norm([fp.x - tp.x, fp.y - tp.y, fp.z - tp.z]))
+    print(f'at REACHED the ground truth is {error[0] * 1e3:.2f} mm from the goal, '
+          f'{behind * 1e3:.2f} mm from the final estimate')
+    assert error[0] <= SIM_TOL_M and error[1] <= SIM_TOL_RAD, \
+        f'REACHED with the ground truth {error[0] * 1e3:.1f} mm, ' \
+        f'{math.degrees(error[1]):.2f} deg from the goal'
+    assert behind <= 1e-3, f'REACHED with the bodies {behind * 1e3:.1f} mm from the estimate'
+    inside = {}  # and it stays there
 
     def settled():
         err = truth_error()

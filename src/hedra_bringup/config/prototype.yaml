@@ -109,6 +109,11 @@ gripper_node:
 estimate_node:
   ros__parameters:
     profile: prototype          # hedra_ik profile: forward statics of the encoders' rest lengths
+    branch_residual: 0.0        # N, tension residual that, lasting, relocates the estimate
+                                # on another branch; 0 = off (the tensions from the motor
+                                # currents must match the model: the simulation, not hardware)
+    branch_time: 3.0            # s the residual must last with the motors still (estimate)
+    still_speed: 0.0001         # m/s, slower actuators stand still (estimate)
 
 motion_node:
   ros__parameters:
@@ -122,6 +127,9 @@ motion_node:
     default_timeout: 60.0       # s, a goal's timeout when it gives 0 (motion)
     estimate_timeout: 1.0       # s without a pose estimate while moving before ABORTED (motion)
     state_timeout: 0.5          # s without joint states / board status: driver lost (motion)
+    tension_tolerance: 0.0      # N, REACHED also needs measured tensions this close to the
+                                # estimate's (at rest); 0 = not judged (the mock board measures
+                                # none; hardware untested) (motion)
     max_path_deviation: 0.01    # m off the planned path before ABORTED (motion)
     default_speed_scale: 0.3    # of the cable speeds for a goal giving 0: at 1.0 the simulated
                                 # prototype ends a 42 deg bend on another branch (motion)

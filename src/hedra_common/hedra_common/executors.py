@@ -9,12 +9,16 @@ reaches its callback sooner) or rclpy's SingleThreadedExecutor; the environment 
 A node whose callbacks block (an action's execute loop) needs threads: ``HandOverExecutor``
 is rclpy's MultiThreadedExecutor without its busy hand-out loop, so that such a node is
 timely on an idle machine as on a busy one.
+
+``run_node`` is the standalone ``main`` of a node process: init, build, spin until
+shutdown, a one-line refusal when the node cannot be built, and a clean end.
 """
 
 import os
+import sys
 import threading
 import time
-from typing import Optional
+from typing import Callable, Optional, Tuple
 
 import rclpy
 from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException,
@@ -108,3 +112,45 @@ class HandOverExecutor(MultiThreadedExecutor):
         while (entity is not None and entity._executor_event and not handler.done() and
                time.monotonic() < deadline):  # entity None: a task (create_task) resumed
             time.sleep(0.0001)
+
+
+def run_node(name: str, node_factory: Callable, executor_factory: Callable = make_executor,
+             refusals: Tuple = (ValueError, RuntimeError), args=None) -> None:
+    """
+    Run one node until shutdown: what a node's standalone ``main`` does.
+
+    ``rclpy.init(args)``, ``executor_factory()`` (a ValueError from it, e.g. a bad
+    ``HEDRA_EXECUTOR``: ``NAME: ...`` on stderr, exit 2), ``node_factory()`` (one of
+    ``refusals`` from it, e.g. a bad profile: ``NAME: refusing to start: ...``, exit 1; the
+    same exceptions raised later are bugs and propagate), then :func:`spin` for the
+    single-threaded kinds or the executor's own ``spin()`` (HandOverExecutor).  Ctrl-C and
+    an external shutdown end it quietly; the executor, the node and rclpy are shut down in
+    every case.
+    """
+    rclpy.init(args=args)
+    try:
+        executor = executor_factory()
+    except ValueError as exc:
+        rclpy.try_shutdown()
+        print(f'{name}: {exc}', file=sys.stderr)
+        raise SystemExit(2)
+    node = None
+    try:
+        node = node_factory()
+        executor.add_node(node)
+        if isinstance(executor, MultiThreadedExecutor):
+            executor.spin()
+        else:
+            spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except refusals as exc:
+        if node is not None:
+            raise
+        print(f'{name}: refusing to start: {exc}', file=sys.stderr)
+        raise SystemExit(1)
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,5 +1,8 @@
-"""make_executor chooses by argument, then HEDRA_EXECUTOR; spin ends on shutdown or stop."""
+"""make_executor chooses by argument, then HEDRA_EXECUTOR; spin and run_node end cleanly."""
 
+import signal
+import subprocess
+import sys
 import threading
 
 from hedra_common.executors import executor_kind, make_executor, spin
@@ -62,3 +65,38 @@ def test_spin_raises_a_callback_failure_while_running(context):
         spin(executor, context)
     executor.shutdown()
     node.destroy_node()
+
+
+RUN_NODE = '''
+import sys, rclpy
+from hedra_common.executors import HandOverExecutor, make_executor, run_node
+kind = sys.argv[1]
+def factory():
+    if kind == 'refuse':
+        raise ValueError('profile: no such robot')
+    node = rclpy.create_node('run_node_probe')
+    node.create_timer(0.02, lambda: print('TICK', flush=True))
+    return node
+executors = {'handover': lambda: HandOverExecutor(num_threads=2)}
+run_node('probe_node', factory, executors.get(kind, make_executor))
+'''
+
+
+@pytest.mark.parametrize('kind', ['events', 'handover'])
+def test_run_node_spins_until_ctrl_c_and_ends_quietly(kind):
+    proc = subprocess.Popen([sys.executable, '-c', RUN_NODE, kind], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'TICK', 'its timer runs'
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30.0)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and err == '', err
+
+
+def test_run_node_refuses_in_one_line():
+    done = subprocess.run([sys.executable, '-c', RUN_NODE, 'refuse'], capture_output=True,
+                          text=True, timeout=60.0)
+    assert done.returncode == 1
+    assert done.stderr == 'probe_node: refusing to start: profile: no such robot\n'

@@ -13,20 +13,17 @@ profile field.
 rclpy's SingleThreadedExecutor; see :func:`hedra_common.executors.make_executor`).
 """
 
-import sys
 import threading
 
 from geometry_msgs.msg import Point, Pose, PoseStamped
-from hedra_common.executors import make_executor, spin
+from hedra_common.executors import run_node
 from hedra_common.qos import COMMAND_QOS
 from hedra_msgs.msg import CableCommand
 from hedra_msgs.srv import SolveIK
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import ColorRGBA
@@ -242,31 +239,9 @@ class IKNode(Node):
 
 
 def main(args=None):
-    """Run the node until shutdown."""
-    rclpy.init(args=args)
-    try:
-        executor = make_executor()
-    except ValueError as exc:
-        rclpy.try_shutdown()
-        print(f'ik_node: {exc}', file=sys.stderr)
-        raise SystemExit(2)
-    node = None
-    try:
-        node = IKNode()
-        executor.add_node(node)
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, RuntimeError, ParameterException) as exc:
-        if node is not None:
-            raise
-        print(f'ik_node: refusing to start, invalid profile: {exc}', file=sys.stderr)
-        raise SystemExit(1)
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the node until shutdown (a bad profile: one line, exit 1)."""
+    run_node('ik_node', IKNode, refusals=(ValueError, RuntimeError, ParameterException),
+             args=args)
 
 
 if __name__ == '__main__':

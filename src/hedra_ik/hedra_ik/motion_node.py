@@ -22,7 +22,6 @@ Parameters: see :data:`FLOAT_PARAMETERS` and ``profile``, ``calibration_file``.
 """
 
 import math
-import sys
 import threading
 import time
 
@@ -30,15 +29,14 @@ from geometry_msgs.msg import PointStamped, Pose, PoseStamped
 from hedra_msgs.action import MoveTo
 from hedra_msgs.msg import BoardStatus, CableCommand
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-import rclpy
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from hedra_common.executors import HandOverExecutor, run_node
 from hedra_common.qos import COMMAND_QOS, ESTOP_QOS
 from hedra_ik import moveto
 from hedra_ik.ik_interface import solver_for
@@ -68,6 +66,11 @@ FLOAT_PARAMETERS = {
                          (0.05, 10.0)),
     'state_timeout': (0.5, 's without joint states or board status: the driver or its link '
                       'is lost (ABORTED)', (0.05, 10.0)),
+    'tension_tolerance': (0.0, 'N, REACHED also needs every actuator\'s measured tension '
+                          'within this of the pose estimate\'s (/hedra/estimate_residual) for '
+                          'settle_time: the bodies have come to rest (0: not judged; for '
+                          'tension measurements that match the model, e.g. the simulation)',
+                          (0.0, 100.0)),
     'max_path_deviation': (0.01, 'm, largest distance of the pose estimate from the planned '
                            'end-effector path before ABORTED (another branch)', (1e-3, 1.0)),
     'default_speed_scale': (0.3, 'fraction of the cable speeds for a goal that gives 0: on the '
@@ -152,7 +155,8 @@ class MotionNode(Node):
         self.defaults = moveto.Defaults(tolerances['goal_position'], tolerances['goal_angle'],
                                         p('default_timeout'), p('default_speed_scale'))
         self.run_settings = moveto.RunSettings(p('settle_time'), p('settle_timeout'),
-                                               p('estimate_timeout'), p('max_path_deviation'))
+                                               p('estimate_timeout'), p('max_path_deviation'),
+                                               p('tension_tolerance'))
         self.period = 1.0 / p('stream_rate')
         self.feedback_period = 1.0 / p('feedback_rate')
 
@@ -163,6 +167,8 @@ class MotionNode(Node):
         self._rest_lengths = None       # {actuator: m} of the newest joint state
         self._estimate = None           # (seq, receive time, PoseStamped)
         self._estimate_seq = 0
+        self._residual = None           # (seq, receive time, effort list, stamp)
+        self._residual_seq = 0
         self._last_command_time = -math.inf
         self._wake = threading.Event()  # set by e-stop / status / new goal: check at once
         self.commands_sent = 0
@@ -172,6 +178,8 @@ class MotionNode(Node):
         self.create_subscription(JointState, '/hedra/joint_states', self._on_joint_states,
                                  STATE_QOS, callback_group=group)
         self.create_subscription(PoseStamped, '/hedra/ee_pose_estimate', self._on_estimate,
+                                 STATE_QOS, callback_group=group)
+        self.create_subscription(JointState, '/hedra/estimate_residual', self._on_residual,
                                  STATE_QOS, callback_group=group)
         self.create_subscription(BoardStatus, '/hedra/board_status', self._on_board_status,
                                  STATE_QOS, callback_group=group)
@@ -213,6 +221,16 @@ class MotionNode(Node):
         with self._state_lock:
             self._estimate_seq += 1
             self._estimate = (self._estimate_seq, time.monotonic(), msg, stamp)
+
+    def _on_residual(self, msg):
+        values = dict(zip(msg.name, msg.effort))
+        if not all(n in values for n in self.actuator_names):
+            return
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self._state_lock:
+            self._residual_seq += 1
+            self._residual = (self._residual_seq, time.monotonic(),
+                              [float(values[n]) for n in self.actuator_names], stamp)
 
     def _on_board_status(self, msg):
         with self._state_lock:
@@ -403,7 +421,7 @@ class MotionNode(Node):
                                 accepted)
         self._feedback(goal_handle, request, moveto.PLANNING, 0.0)
         problem = self._problem()
-        start, _ = self._current()
+        start, estimate = self._current()
         if problem or start is None:
             return self._result(goal_handle, request, target, moveto.ABORTED,
                                 f'not moving: {problem or "no joint states"}', accepted)
@@ -411,10 +429,14 @@ class MotionNode(Node):
             position=request.position, orientation_xyzw=request.orientation_xyzw,
             mode=request.mode, position_tolerance=request.position_tolerance,
             angle_tolerance=request.angle_tolerance)
+        start_pose = None
+        if estimate is not None:  # the branch the robot is on: the estimate's
+            ep, eq = estimate.pose.position, estimate.pose.orientation
+            start_pose = ((ep.x, ep.y, ep.z), (eq.x, eq.y, eq.z, eq.w))
         left = request.timeout - (time.monotonic() - accepted)
         try:
             plan = self.planner.plan(start, motion_goal, request.speed_scale,
-                                     timeout=max(0.1, left))
+                                     timeout=max(0.1, left), start_pose=start_pose)
         except TimeoutError:
             return self._result(goal_handle, request, target, moveto.TIMEOUT,
                                 f'no plan within the timeout of {request.timeout:g} s',
@@ -439,6 +461,7 @@ class MotionNode(Node):
         run = moveto.PlanRun(plan, request, time.monotonic(), self.run_settings, accepted)
         started = self._ros_now()  # estimates of joint states older than this are not judged
         seen = self._estimate_seq
+        seen_residual = self._residual_seq
         next_feedback = 0.0
         while True:
             now = time.monotonic()
@@ -455,6 +478,11 @@ class MotionNode(Node):
                                     'canceled: holding the current rest lengths', accepted)
             with self._state_lock:
                 estimate = self._estimate
+                residual = self._residual
+            if residual is not None and residual[0] != seen_residual and \
+                    residual[3] >= started:
+                seen_residual = residual[0]
+                run.observe_residual(residual[1], residual[2])
             if estimate is not None and estimate[0] != seen and estimate[3] >= started:
                 seen = estimate[0]
                 pos, ori = estimate[2].pose.position, estimate[2].pose.orientation
@@ -483,26 +511,14 @@ class MotionNode(Node):
 
 
 def main(args=None):
-    """Run the node until shutdown."""
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        node = MotionNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, RuntimeError, OSError) as exc:
-        if node is not None:
-            raise
-        print(f'motion_node: refusing to start: {exc}', file=sys.stderr)
-        raise SystemExit(1)
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """
+    Run the node until shutdown (a bad profile or calibration: one line, exit 1).
+
+    Its MoveTo execute loop holds a thread while the subscriptions go on: threads, on
+    hedra_common's HandOverExecutor (rclpy's MultiThreadedExecutor busy-waits handing out).
+    """
+    run_node('motion_node', MotionNode, lambda: HandOverExecutor(num_threads=4),
+             refusals=(ValueError, RuntimeError, OSError), args=args)
 
 
 if __name__ == '__main__':

@@ -15,6 +15,14 @@ MoveTo without ROS: the goal's fields checked, errors to a goal, and one plan ru
   goal's tolerances, TIMEOUT at the goal's timeout or when the settling takes longer than
   ``settle_timeout``, ABORTED when the estimates stop or leave the planned path (a branch
   jump: the robot is not where the plan goes).
+
+The pose estimate is the forward statics of the encoders: it says where the robot will be
+once it is at rest, not whether it is. The bodies lag the motors (on the simulated
+prototype a 42 deg bend ends ~2 s after its motors, 65 mm short of the estimate), and the
+cables show it: their measured tensions differ from the estimate's until the robot has
+settled. With ``tension_tolerance`` > 0 a run is fed those differences
+(:meth:`PlanRun.observe_residual`, estimate_node's ``/hedra/estimate_residual``) and is
+REACHED only while every one of them is within it, too.
 """
 
 from dataclasses import dataclass
@@ -147,6 +155,8 @@ class RunSettings:
     settle_timeout: float = 5.0       # s after the path's end before it counts as TIMEOUT
     estimate_timeout: float = 1.0     # s without a pose estimate before ABORTED
     max_path_deviation: float = 0.01  # m from the planned end-effector path before ABORTED
+    tension_tolerance: float = 0.0    # N, largest |measured - estimated| actuator tension
+    #                                   while settling (0: tensions are not judged)
 
 
 class PlanRun:
@@ -175,7 +185,9 @@ class PlanRun:
         self.last_error = None     # (m, rad) of the newest estimate
         self.last_pose = None      # (position, quat) of the newest estimate
         self.worst_deviation = 0.0  # m, largest distance of an estimate from the path
+        self.last_residual = None  # N, largest |measured - estimated tension| of the newest
         self._within_since = None
+        self._pose_inside = False
 
     def elapsed(self, now):
         """Return the plan's time at ``now`` (0 at its start, may exceed its duration)."""
@@ -202,13 +214,33 @@ class PlanRun:
                                      quat)
         self.worst_deviation = max(self.worst_deviation,
                                    path_deviation(self.plan.ee_positions, position))
-        inside = (self.last_error[0] <= req.position_tolerance and
-                  self.last_error[1] <= req.angle_tolerance)
-        if not inside or now < self.end_time:
+        self._pose_inside = (self.last_error[0] <= req.position_tolerance and
+                             self.last_error[1] <= req.angle_tolerance)
+        self._judge(now)
+        return self.last_error
+
+    def observe_residual(self, now, residuals):
+        """
+        Take the measured minus estimated actuator tensions (N) of one joint state.
+
+        Ignored unless the settings' ``tension_tolerance`` is > 0.
+        """
+        if self.settings.tension_tolerance <= 0.0:
+            return
+        values = np.abs(np.asarray(residuals, dtype=float))
+        self.last_residual = float(values.max()) if values.size and \
+            np.all(np.isfinite(values)) else math.inf
+        self._judge(now)
+
+    def _at_rest(self):
+        tol = self.settings.tension_tolerance
+        return tol <= 0.0 or (self.last_residual is not None and self.last_residual <= tol)
+
+    def _judge(self, now):
+        if not self._pose_inside or not self._at_rest() or now < self.end_time:
             self._within_since = None
         elif self._within_since is None:
             self._within_since = now
-        return self.last_error
 
     def outcome(self, now):
         """Return (outcome, message) once the run has ended at ``now``, else (None, '')."""
@@ -234,8 +266,13 @@ class PlanRun:
     def _error_text(self):
         if self.last_error is None:
             return ''
+        rest = ''
+        if self.settings.tension_tolerance > 0.0 and not self._at_rest():
+            rest = ('; not at rest: no tension residual yet' if self.last_residual is None
+                    else f'; not at rest: a measured tension {self.last_residual:.2f} N off '
+                    f'the estimate\'s (limit {self.settings.tension_tolerance:g} N)')
         return (f' (estimate {self.last_error[0] * 1e3:.2f} mm, '
-                f'{math.degrees(self.last_error[1]):.2f} deg from the target)')
+                f'{math.degrees(self.last_error[1]):.2f} deg from the target{rest})')
 
 
 class DriverWatch:

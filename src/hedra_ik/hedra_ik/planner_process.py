@@ -98,9 +98,12 @@ class PlannerProcess:
             raise PlannerProcessError(value)
         return value
 
-    def plan(self, start, goal, speed_scale=None, timeout=None):
+    def plan(self, start, goal, speed_scale=None, timeout=None, start_pose=None):
         """
         Return the child's :meth:`hedra_ik.motion.MotionPlanner.plan` (``goal_result`` None).
+
+        :param start_pose: (position, quaternion xyzw) of the pose estimate: the start's
+            branch (see the planner)
 
         :raises TimeoutError: no plan within ``timeout`` s (the child is stopped)
         :raises PlannerProcessError: the child died or raised
@@ -111,7 +114,7 @@ class PlannerProcess:
             if not self._ready:
                 self._answer(timeout)
                 self._ready = True
-            _write(self._proc.stdin, (dict(start), goal, speed_scale))
+            _write(self._proc.stdin, (dict(start), goal, speed_scale, start_pose))
             return self._answer(timeout)
 
     def close(self):
@@ -149,11 +152,11 @@ def _serve():
     _write(stdout, (True, None))
     while True:
         try:
-            start, goal, speed_scale = _read(fd)
+            start, goal, speed_scale, start_pose = _read(fd)
         except PlannerProcessError:
             return  # the parent closed the pipe
         try:
-            plan = planner.plan(start, goal, speed_scale=speed_scale)
+            plan = planner.plan(start, goal, speed_scale=speed_scale, start_pose=start_pose)
             plan.goal_result = None  # the IK's full answer (model, configuration): not sent
             _write(stdout, (True, plan))
         except Exception as exc:  # noqa: B902 - a failed plan is the parent's to report

@@ -15,9 +15,18 @@ starts), and a step whose end-effector lands farther from its linear prediction 
 down to ``min_step``, and only a jump that survives that (the branch really ends there:
 the robot snaps too) is accepted. At 100 Hz joint states the change is far below
 ``max_step``: one warm solve and the check.
+
+The encoders alone cannot tell the branches apart; the cable tensions can. The driver
+reports each actuator's tension from its motor current, and :meth:`PoseEstimator.residual`
+is measured minus estimated. It is large while the bodies still move after their motors
+(they lag the quasi-static estimate) and stays large when the robot rests on another
+equilibrium than the estimate's; :meth:`PoseEstimator.relocate` then solves the same rest
+lengths from other starts (upright, the reach atlas's nearest entries, the estimate's) and
+takes the equilibrium whose tensions match the measured ones.
 """
 
 from dataclasses import dataclass
+import math
 import time
 
 import numpy as np
@@ -137,6 +146,46 @@ class PoseEstimator:
             eq, l0_from = new, target
         return eq
 
+    @staticmethod
+    def residual(estimate, measured_tensions):
+        """Return measured minus estimated actuator tensions (N, model order)."""
+        return np.asarray(measured_tensions, dtype=float) - \
+            estimate.equilibrium.actuator_tensions
+
+    def relocate(self, actuator_rest_lengths, measured_tensions, starts=6):
+        """
+        Return the estimate whose tensions best match the measured ones, or None.
+
+        Forward statics at the rest lengths from the upright pose, the ``starts`` reach-atlas
+        entries nearest in rest lengths and the last estimate; None unless one of them
+        matches better than the last estimate (by at least half its largest residual). A
+        found one becomes the estimate the next :meth:`estimate` follows.
+        """
+        start_time = time.perf_counter()
+        l0 = np.asarray(actuator_rest_lengths, dtype=float).reshape(-1)
+        measured = np.asarray(measured_tensions, dtype=float).reshape(-1)
+        uik, fs = self.uik, self.uik.fs
+        atlas = uik.atlas()
+        nearest = np.argsort(np.max(np.abs(atlas.l0 - l0), axis=1))[:starts]
+        candidates = [uik.ik.reference.config] + [atlas.equilibria[i] for i in nearest]
+        current = None
+        if self.last is not None:
+            candidates.append(self.last)
+            current = float(np.max(np.abs(measured - self.last.actuator_tensions)))
+        best, best_off = None, math.inf
+        for start in candidates:
+            try:
+                eq = fs.solve_vectors(uik.passive_l0, l0, start)
+            except ForwardStaticsError:
+                continue
+            off = float(np.max(np.abs(measured - eq.actuator_tensions)))
+            if off < best_off:
+                best, best_off = eq, off
+        if best is None or (current is not None and best_off > 0.5 * current):
+            return None
+        self.last, self._last_l0 = best, l0.copy()
+        return self._estimate_of(best, l0, start_time)
+
     def estimate(self, actuator_rest_lengths):
         """
         Estimate body and end-effector poses for actuator rest lengths (m, model order).
@@ -171,6 +220,10 @@ class PoseEstimator:
             return Estimate(False, error.code, str(error), l0,
                             time.perf_counter() - start_time)
         self.last, self._last_l0 = eq, l0.copy()
+        return self._estimate_of(eq, l0, start_time)
+
+    def _estimate_of(self, eq, l0, start_time):
+        uik = self.uik
         config = uik.equilibrium_configuration(eq)
         statics = uik.equilibrium_statics(eq, l0, config)
         result = IKResult('OK', '', eq.ee_position.tolist(), eq.ee_quat.tolist(),

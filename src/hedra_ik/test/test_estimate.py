@@ -118,3 +118,31 @@ def test_seed_from_the_ik_prediction(estimator):
     est = estimator.estimate(lengths + 1e-5)
     assert est.ok and np.linalg.norm(est.ee_position - ramp.ee_position) < 1e-4
     estimator.reset()
+
+
+def test_measured_tensions_find_the_branch_the_robot_rests_on(proto):
+    """
+    Rest lengths of a 58 deg bend also hold the equilibrium a step from upright lands on.
+
+    The estimate follows the bend; tensions measured on the other equilibrium relocate it
+    there; tensions of its own equilibrium keep it.
+    """
+    estimator = PoseEstimator(proto)
+    uik = estimator.uik
+    angles = np.radians([0.0, 120.0, -120.0])
+    target = uik.reference_l0 - 0.04 * np.cos(angles) - 0.004
+    for k in range(1, 41):  # the robot's slow path from upright
+        bent = estimator.estimate(uik.reference_l0 + (target - uik.reference_l0) * k / 40)
+    assert bent.ok
+    other = uik.fs.solve_vectors(uik.passive_l0, target, uik.ik.reference.config)
+    assert np.linalg.norm(other.ee_position - bent.ee_position) > 0.05
+    own = bent.equilibrium.actuator_tensions
+    assert np.abs(PoseEstimator.residual(bent, own)).max() < 1e-9
+    assert estimator.relocate(target, own + 0.05) is None
+    off = PoseEstimator.residual(bent, other.actuator_tensions)
+    assert np.abs(off).max() > 1.0  # the tensions tell the two apart
+    found = estimator.relocate(target, other.actuator_tensions)
+    assert found is not None and found.ok
+    assert np.linalg.norm(found.ee_position - other.ee_position) < 1e-4
+    nxt = estimator.estimate(target)  # and the estimate follows it from there
+    assert np.linalg.norm(nxt.ee_position - other.ee_position) < 1e-4

@@ -77,3 +77,36 @@ def test_bad_joint_state_publishes_nothing(graph):
     _spin_until(executor, lambda: node.failures > 0, timeout=5.0)
     assert node.failures > 0
     assert not poses and node.count == 0
+
+
+def test_measured_tensions_give_the_residual_to_the_estimate(graph):
+    node, pub, poses, executor = graph
+    residuals = []
+    peer = rclpy.create_node('estimate_test_residual', context=node.context)
+    peer.create_subscription(JointState, '/hedra/estimate_residual', residuals.append, 100)
+    executor.add_node(peer)
+    try:
+        uik = node.estimator.uik
+        names = list(node.estimator.model.actuator_names)
+        lengths = uik.reference_l0 + np.array([-0.006, 0.003, -0.002])
+        expected = uik.fs.solve_vectors(uik.passive_l0, lengths, uik.ik.reference.config)
+        measured = expected.actuator_tensions + np.array([0.5, -1.0, 0.0])
+        for _ in range(100):
+            msg = _state(names, lengths, sec=7)
+            msg.effort = [float(v) for v in measured]
+            pub.publish(msg)
+            if _spin_until(executor, lambda: residuals, timeout=0.1):
+                break
+        assert residuals, 'no residual received'
+        got = residuals[-1]
+        assert got.header.stamp.sec == 7 and list(got.name) == names
+        assert np.allclose(got.effort, [0.5, -1.0, 0.0], atol=1e-6)
+        assert np.allclose(got.position, lengths)
+        count = len(residuals)
+        pub.publish(_state(names, lengths, sec=8))  # no tensions: no residual
+        _spin_until(executor, lambda: poses and poses[-1].header.stamp.sec == 8, 5.0)
+        executor.spin_once(timeout_sec=0.2)
+        assert len(residuals) == count
+    finally:
+        executor.remove_node(peer)
+        peer.destroy_node()

@@ -203,3 +203,40 @@ def test_plan_prediction_interpolates():
     assert position == pytest.approx([0.005, 0.0, 0.25])
     assert quat == list(IDENTITY)
     assert moveto.plan_prediction(StraightPlan(), 5.0)[1] == pytest.approx([0.02, 0.0, 0.25])
+
+
+def test_reached_waits_until_the_measured_tensions_match_the_estimate():
+    """The estimate is where the robot will rest; tensions off it: the bodies still move."""
+    settings = moveto.RunSettings(settle_time=0.3, settle_timeout=2.0, estimate_timeout=0.5,
+                                  max_path_deviation=0.01, tension_tolerance=0.5)
+    r = run(settings)
+    t = 101.0
+    while t < 102.0:  # the pose estimate on the goal, the tensions 2 N off it
+        r.observe(t, (0.02, 0.0, 0.25), IDENTITY)
+        r.observe_residual(t, [0.1, -2.0])
+        assert r.outcome(t) == (None, '')
+        t += 0.02
+    r.observe_residual(t, [0.3, -0.4])  # at rest
+    r.observe(t, (0.02, 0.0, 0.25), IDENTITY)
+    assert r.outcome(t + 0.29)[0] is None
+    r.observe(t + 0.31, (0.02, 0.0, 0.25), IDENTITY)
+    assert r.outcome(t + 0.31)[0] == moveto.REACHED
+
+
+def test_tensions_that_never_match_time_out_and_say_so():
+    settings = moveto.RunSettings(settle_time=0.3, settle_timeout=2.0, estimate_timeout=0.5,
+                                  max_path_deviation=0.01, tension_tolerance=0.5)
+    r = run(settings)
+    for k in range(160):
+        r.observe(101.0 + 0.02 * k, (0.02, 0.0, 0.25), IDENTITY)
+        r.observe_residual(101.0 + 0.02 * k, [1.25, 0.0])
+    outcome, message = r.outcome(103.1)
+    assert outcome == moveto.TIMEOUT and 'not at rest' in message and '1.25 N' in message
+
+
+def test_tensions_are_not_judged_with_a_zero_tolerance():
+    r = run()
+    r.observe_residual(101.0, [5.0])
+    r.observe(101.0, (0.02, 0.0, 0.25), IDENTITY)
+    r.observe(101.31, (0.02, 0.0, 0.25), IDENTITY)
+    assert r.outcome(101.31)[0] == moveto.REACHED

@@ -39,6 +39,11 @@ BAUD = 1000000
 # board stopped on its watchdog 1.4 s after enabling.
 DRIVER_PARAMS = {'ki': 0.05, 'i_limit': 1.0, 'reply_timeout': 0.2, 'retries': 4,
                  'watchdog_ms': 2000}
+# The simulated motor currents measure the model's cable tensions: motion_node judges
+# arrival on them too (the bodies at rest, not only the encoders' estimate), and
+# estimate_node relocates its estimate when they show another equilibrium.
+MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6}
+ESTIMATE_PARAMS = {'branch_residual': 1.0}
 
 
 def _env():
@@ -104,15 +109,20 @@ def start_processes(workdir, profile, driver_params=DRIVER_PARAMS, board_args=()
         procs.append(_spawn('from hedra_driver.driver_node import main; main()', args,
                             workdir / 'driver.log'))
         procs.append(_spawn('from hedra_ik.estimate_node import main; main()',
-                            ['--ros-args', '-p', f'profile:={profile}'],
-                            workdir / 'estimate.log'))
+                            ['--ros-args', '-p', f'profile:={profile}']
+                            + _ros_params(ESTIMATE_PARAMS), workdir / 'estimate.log'))
         procs.append(_spawn('from hedra_ik.motion_node import main; main()',
                             ['--ros-args', '-p', f'profile:={profile}', '-p',
-                             f'calibration_file:={calibration}'], workdir / 'motion.log'))
+                             f'calibration_file:={calibration}'] + _ros_params(MOTION_PARAMS),
+                            workdir / 'motion.log'))
     except Exception:
         stop_processes(procs)
         raise
     return procs
+
+
+def _ros_params(params):
+    return [arg for key, value in params.items() for arg in ('-p', f'{key}:={value}')]
 
 
 def stop_processes(procs):
