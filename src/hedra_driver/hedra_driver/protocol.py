@@ -160,7 +160,10 @@ class FrameParser:
     Streaming frame parser: feed it bytes, get valid frames; it never raises.
 
     On a bad ``LEN`` or a bad CRC it drops only the start byte and rescans from the byte
-    after it, so frames hidden in garbage (or behind a false 0xA5) are still found.
+    after it, so frames hidden in garbage (or behind a false 0xA5) are still found.  A
+    partial frame is given up the same way (counted as a CRC error) as soon as a complete
+    frame with a valid CRC starts at a later 0xA5 among the bytes received: a corrupted
+    ``LEN`` cannot hold the frames behind it back until that many bytes have come.
     ``expire()`` drops the start byte of a pending partial frame (call it after a silence,
     e.g. 50 ms, so a false start with a large LEN cannot hold later frames back).
 
@@ -205,6 +208,18 @@ class FrameParser:
             return []
         return self._scan()
 
+    def _whole_frame_after_start(self, buf: bytearray) -> bool:
+        """Whether a complete frame with a valid CRC starts at a later 0xA5 of ``buf``."""
+        j = buf.find(START, 1)
+        while 0 < j <= len(buf) - FRAME_OVERHEAD:
+            length = buf[j + 1] | (buf[j + 2] << 8)
+            end = j + length + FRAME_OVERHEAD
+            if length <= self.max_payload and end <= len(buf) and \
+                    crc16(memoryview(buf)[j + 1:end - 2]) == buf[end - 2] | (buf[end - 1] << 8):
+                return True
+            j = buf.find(START, j + 1)
+        return False
+
     def _scan(self) -> List[Frame]:
         buf = self._buf
         out: List[Frame] = []
@@ -226,6 +241,10 @@ class FrameParser:
                 continue
             total = length + FRAME_OVERHEAD
             if len(buf) < total:
+                if self._whole_frame_after_start(buf):
+                    self.crc_errors += 1  # its LEN was wrong: it cannot be valid
+                    del buf[:1]
+                    continue
                 break
             rx_crc = buf[total - 2] | (buf[total - 1] << 8)
             if crc16(memoryview(buf)[1:total - 2]) != rx_crc:

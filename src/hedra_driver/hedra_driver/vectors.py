@@ -223,6 +223,8 @@ def _streams() -> List[Dict]:
     flipped_payload[7] ^= 0x10
     flipped_len = bytearray(b)
     flipped_len[1] ^= 0x01  # LEN 0 -> 1: CRC fails once the frame is complete
+    long_len = bytearray(b)
+    long_len[1] ^= 0x20  # LEN 0 -> 32: longer than the frames that follow
     return [
         _stream('one_frame', [a], 'a single valid frame'),
         _stream('back_to_back', [a, b, c], 'three frames without gaps'),
@@ -237,6 +239,10 @@ def _streams() -> List[Dict]:
                 'one bit flipped in a payload: dropped'),
         _stream('len_bit_flip', [bytes(flipped_len), c],
                 'LEN corrupted from 0 to 1: the CRC check fails, resync finds the next frame'),
+        _stream('len_bit_flip_long', [bytes(long_len), c],
+                'LEN corrupted from 0 to 32, then a whole frame: the frame is found at once, '
+                'not held back until 32 more bytes have come (nor lost when the partial '
+                'frame expires)'),
         _stream('bad_len_1025', [bytes.fromhex('a5010402'), b],
                 'LEN 1025 exceeds every receiver maximum: only the start byte is dropped'),
         _stream('bad_len_ffff', [bytes.fromhex('a5ffff'), a], 'LEN 0xFFFF'),

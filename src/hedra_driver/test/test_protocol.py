@@ -128,12 +128,21 @@ def test_decode_errors():
         assert info.value.reason == p.NACK_BAD_LENGTH
 
 
+def test_a_false_start_does_not_hold_a_whole_frame_back():
+    """A corrupted LEN (1023) is given up once a whole valid frame follows it."""
+    parser = p.FrameParser()
+    good = p.encode(p.GetStatus(), 4)
+    frames = parser.feed(bytes.fromhex('a5ff03') + good)
+    assert [f.seq for f in frames] == [4], 'held back until 1030 bytes had come'
+    assert parser.crc_errors == 1 and parser.pending == 0
+
+
 def test_expire_drops_false_start():
     parser = p.FrameParser()
     good = p.encode(p.GetStatus(), 4)
-    assert parser.feed(bytes.fromhex('a5ff03') + good) == []  # LEN 1023 waits
-    frames = parser.expire()
-    assert [f.seq for f in frames] == [4]
+    assert parser.feed(bytes.fromhex('a5ff03') + good[:-1]) == []  # LEN 1023 waits
+    assert parser.expire() == [] and parser.pending == len(good) - 1  # the cut frame waits
+    assert [f.seq for f in parser.feed(good[-1:])] == [4]
     assert parser.pending == 0
 
 

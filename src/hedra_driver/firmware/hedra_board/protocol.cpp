@@ -273,6 +273,19 @@ static void drop(uint16_t n)
   s_rx_len -= n;
 }
 
+// Whether a complete frame with a valid CRC starts at a later start byte of the buffer:
+// then the partial frame at its head had its LEN corrupted and would hold that frame back.
+static bool whole_frame_after_start()
+{
+  for (uint16_t j = 1; j + 7 <= s_rx_len; j++) {
+    if (s_rx[j] != FRAME_START) continue;
+    const uint16_t len = get_u16(s_rx + j + 1);
+    if (len > HEDRA_MAX_PAYLOAD || j + len + 7 > s_rx_len) continue;
+    if (crc16(s_rx + j + 1, 4 + len) == get_u16(s_rx + j + 5 + len)) return true;
+  }
+  return false;
+}
+
 // Finds and handles every complete frame in the buffer (PROTOCOL.md "Parsing and
 // resynchronisation").
 static void parse(uint32_t now_ms)
@@ -288,7 +301,12 @@ static void parse(uint32_t now_ms)
       drop(1);
       continue;
     }
-    if (s_rx_len < len + 7) return;
+    if (s_rx_len < len + 7) {
+      if (!whole_frame_after_start()) return;
+      count_rx_error();  // given up like a frame failing its CRC
+      drop(1);
+      continue;
+    }
     const uint16_t crc = get_u16(s_rx + 5 + len);
     if (crc16(s_rx + 1, 4 + len) != crc) {
       count_rx_error();
