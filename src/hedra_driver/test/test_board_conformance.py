@@ -36,6 +36,35 @@ def wait_for(c, predicate, timeout=5.0, period=0.02):
     raise AssertionError(f'condition not met within {timeout} s; last STATUS {last}')
 
 
+def board_sleep(board_process, seconds, wall_limit=30.0):
+    """
+    Let ``seconds`` of the board's own time pass without a frame to it.
+
+    A board that answers ``stats`` on stdin with ``STATS sim_ms=..`` (the simulated
+    firmware, which falls behind the wall clock on a loaded machine) is waited for in its
+    time; any other board runs on the wall clock.
+    """
+    def sim_ms():
+        try:
+            line = board_process.ask('stats', 'STATS', 'ERR', timeout=5.0)
+        except Exception:  # noqa: B902 - no stdin protocol: the wall clock it is
+            return None
+        fields = dict(w.split('=', 1) for w in line.split()[1:] if '=' in w)
+        return int(fields['sim_ms']) if 'sim_ms' in fields else None
+
+    start = sim_ms()
+    time.sleep(seconds)
+    if start is None:
+        return
+    deadline = time.monotonic() + wall_limit
+    while time.monotonic() < deadline:
+        now = sim_ms()
+        if now is None or now - start >= seconds * 1000.0:
+            return
+        time.sleep(max(0.01, (seconds * 1000.0 - (now - start)) / 1000.0))
+    raise AssertionError(f'the board did not run {seconds} s of its time in {wall_limit} s')
+
+
 def targets_frame(c, targets):
     return p.SetTargets(tuple(targets))
 
@@ -186,19 +215,19 @@ def test_byte_by_byte_frame(client):
     assert any(f.seq == 95 and f.type == p.STATUS for f in client.frames(0.5))
 
 
-def test_watchdog_stops_motors_and_latches(client):
+def test_watchdog_stops_motors_and_latches(client, board_process):
     zero_all(client)
     n = client.hello.motor_count
     assert client.request(p.Enable(all_mask(client))) == p.Ack(p.ENABLE)
     client.request(targets_frame(client, [3000] * n))
     time.sleep(0.1)
     client.request(p.GetStatus())
-    time.sleep(0.6)  # host silent beyond watchdog_ms (250)
+    board_sleep(board_process, 0.6)  # host silent beyond watchdog_ms (250)
     st = status(client)
     assert st.watchdog_tripped
     moved = [m.position for m in st.motors]
     assert all(not m.enabled and m.faults & p.FAULT_WATCHDOG for m in st.motors), st
-    time.sleep(0.3)
+    board_sleep(board_process, 0.3)
     st2 = status(client)
     assert [m.position for m in st2.motors] == pytest.approx(moved, abs=30), \
         'motors kept running after the watchdog'
@@ -212,12 +241,12 @@ def test_watchdog_stops_motors_and_latches(client):
     client.request(p.Disable(all_mask(client)))
 
 
-def test_watchdog_rearms_without_clear(client):
+def test_watchdog_rearms_without_clear(client, board_process):
     """A tripped watchdog (flag still set) trips again for a motor enabled afterwards."""
-    time.sleep(0.4)
+    board_sleep(board_process, 0.4)
     assert status(client).watchdog_tripped  # tripped with no motor enabled: nothing latched
     assert client.request(p.Enable(1)) == p.Ack(p.ENABLE)
-    time.sleep(0.5)
+    board_sleep(board_process, 0.5)
     st = status(client)
     assert not st.motors[0].enabled and st.motors[0].faults & p.FAULT_WATCHDOG
     client.request(p.ClearFaults(all_mask(client)))

@@ -536,10 +536,11 @@ def test_speed_limit_and_tracking(link):
     assert link.request(p.Enable(ALL)) == p.Ack(p.ENABLE)
     # motor 1 gets a lower per-frame speed limit than the others
     link.request(p.SetTargets((3000, 3000, -3000, 3000), max_speeds=(0, 800, 0, 0)))
-    t_end = time.monotonic() + 0.8
-    while time.monotonic() < t_end:  # keep the watchdog fed
-        st = link.status()
+    st = link.status()
+    t_end, deadline = st.uptime_ms + 800, time.monotonic() + 30.0
+    while st.uptime_ms < t_end and time.monotonic() < deadline:  # 0.8 s of board time
         time.sleep(0.02)
+        st = link.status()  # keeps the watchdog fed
     v = [m.velocity for m in st.motors]
     assert v[0] == pytest.approx(1500, rel=0.1) and v[3] == pytest.approx(1500, rel=0.1), v
     assert v[2] == pytest.approx(-1500, rel=0.1), v
@@ -553,8 +554,10 @@ def test_full_speed_moves_slow_into_targets_and_limits(link):
     """
     At full speed every motor stops within 3 counts of its target, never past a limit.
 
-    The setpoint used to stop dead at the target: the motors ran 11-12 counts past it, past
-    max_pos too.  Motor 0 goes to its max_pos, 1 to a mid-range target, 2 to its min_pos.
+    Motor 0 goes to its max_pos, 1 to a mid-range target, 2 to its min_pos.  A guard, not a
+    defect's test: the firmware from before the setpoint slowed into its targets passes it
+    too (it stopped 1 count short); BoardLogic overshot by 11-14 counts
+    (test_board_motion.py).
     """
     assert link.request(p.SetLimits(p.ALL_MOTORS, -1500, 2500, 3000, 2000)) == \
         p.Ack(p.SET_LIMITS)
