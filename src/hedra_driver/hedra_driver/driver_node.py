@@ -174,18 +174,25 @@ class DriverNode(LifecycleNode):
 
     def report(self, out: Outcome) -> Outcome:
         """Log an outcome's lines and publish the status when it asks to."""
+        if not self.context.ok():
+            return out  # shutting down (SIGINT, SIGTERM): /rosout is gone
         log = self.get_logger()
-        for event in out.events:
-            # One call line per severity: rclpy's logger refuses a second severity from
-            # the same call site.
-            if event.level == ERROR:
-                log.error(event.text)
-            elif event.level == WARNING:
-                log.warning(event.text)
-            elif event.level == INFO:
-                log.info(event.text)
-            else:
-                log.debug(event.text)
+        try:
+            for event in out.events:
+                # One call line per severity: rclpy's logger refuses a second severity from
+                # the same call site.
+                if event.level == ERROR:
+                    log.error(event.text)
+                elif event.level == WARNING:
+                    log.warning(event.text)
+                elif event.level == INFO:
+                    log.info(event.text)
+                else:
+                    log.debug(event.text)
+        except Exception:  # noqa: B902 - the context shut down between the check and the log
+            if self.context.ok():
+                raise
+            return out
         if out.publish:
             self.publish_status()
         return out
