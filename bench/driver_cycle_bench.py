@@ -33,6 +33,7 @@ import time
 from hedra_common.board_process import BoardProcess
 from hedra_driver import protocol as p
 from hedra_driver.link import SerialLink
+from tqdm import tqdm
 
 
 def run(baud, motors, shape, seconds, mode='reqrep', depth=2):
@@ -100,13 +101,14 @@ def main():
     print('| baud | mode | frames | bytes/cycle | achieved Hz | theoretical Hz | fraction | '
           'cycle p50 ms | cycle p99 ms | timeouts |')
     print('|---|---|---|---|---|---|---|---|---|---|')
-    for baud in args.bauds:
-        for mode in args.modes:
-            for shape in ('bare', 'node'):
-                r = run(baud, args.motors, shape, args.seconds, mode, args.depth)
-                print(f"| {r['baud']} | {mode} | {r['shape']} | {r['bytes']} | "
-                      f"{r['hz']:.1f} | {r['theory']:.1f} | {r['hz'] / r['theory'] * 100:.1f} % | "
-                      f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['timeouts']} |", flush=True)
+    points = [(baud, mode, shape) for baud in args.bauds for mode in args.modes
+              for shape in ('bare', 'node')]
+    bar = tqdm(points, desc='driver_cycle_bench', unit='point', file=sys.stderr)
+    for baud, mode, shape in bar:
+        r = run(baud, args.motors, shape, args.seconds, mode, args.depth)
+        bar.write(f"| {r['baud']} | {mode} | {r['shape']} | {r['bytes']} | "
+                  f"{r['hz']:.1f} | {r['theory']:.1f} | {r['hz'] / r['theory'] * 100:.1f} % | "
+                  f"{r['p50_ms']:.2f} | {r['p99_ms']:.2f} | {r['timeouts']} |", file=sys.stdout)
 
 
 if __name__ == '__main__':

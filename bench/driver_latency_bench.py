@@ -201,7 +201,7 @@ def role_ik(args):
 
 def instrument_driver(drv):
     """
-    Hook the active DriverNode: SET_TARGETS writes, command callback starts, deferrals.
+    Instrument the active DriverNode: SET_TARGETS writes, command callback starts, deferrals.
 
     Prints ``COMMAND`` on stdout once the first command has been handled (the bench starts
     measuring after it).  Returns ``(writes, entered, deferred)``, the lists the hooks fill.
@@ -642,6 +642,9 @@ def main():
             if 'graph' in deployments:
                 configs += [(f'graph_{ex}', 'graph', None, ex) for ex in graph_executors]
             passes = {label: [] for label, _, _, _ in configs}
+            from tqdm import tqdm  # on stderr, one step per pass: nothing inside the timing
+            bar = tqdm(total=args.rounds * len(configs), desc='driver_latency_bench',
+                       unit='pass', file=sys.stderr)
             for rnd in range(args.rounds):  # alternate, so that all see the same machine
                 for label, deployment, path, ex in configs:
                     per_pass = argparse.Namespace(**vars(args))
@@ -653,6 +656,8 @@ def main():
                         per_pass.executor = ex
                     passes[label].append(run_pass(per_pass, tmp, f'{label}{rnd}', path,
                                                   poses, profile))
+                    bar.update(1)
+            bar.close()
             results = [dict(merge(passes[label]), label=label, executor=ex,
                             deployment=deployment)
                        for label, deployment, _, ex in configs]

@@ -23,6 +23,7 @@ from hedra_msgs.msg import BoardStatus, CableCommand
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_srvs.srv import SetBool
+from tqdm import tqdm
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NODE = os.path.join(ROOT, 'install', 'hedra_driver', 'lib', 'hedra_driver', 'driver_node')
@@ -71,8 +72,14 @@ def main():
         samples = []
         reenables = 0
         pending = None
+        bar = tqdm(total=round(args.seconds + args.warmup), desc='driver_memory_bench',
+                   unit='s', file=sys.stderr)
+        shown = 0
         while time.monotonic() - t0 < args.seconds + args.warmup:
             now = time.monotonic()
+            if int(now - t0) > shown:
+                bar.update(int(now - t0) - shown)
+                shown = int(now - t0)
             if now >= next_pub:
                 phase = 2 * math.pi * 0.2 * (now - t0)
                 msg = CableCommand()
@@ -95,12 +102,14 @@ def main():
                 samples.append((now - t0 - args.warmup, rss_kib(driver.pid),
                                 st.frames_sent if st else 0,
                                 f'{st.driver_state} {st.fault_reason}' if st else '?'))
-                print(f'{samples[-1][0]:7.1f} s  RSS {samples[-1][1]} KiB  frames_sent '
-                      f'{samples[-1][2]}  {samples[-1][3]}  timeouts '
-                      f'{st.timeouts if st else "?"}  reconnects {st.reconnects if st else "?"}'
-                      f'  re-enables {reenables}', flush=True)
+                bar.write(f'{samples[-1][0]:7.1f} s  RSS {samples[-1][1]} KiB  frames_sent '
+                          f'{samples[-1][2]}  {samples[-1][3]}  timeouts '
+                          f'{st.timeouts if st else "?"}  reconnects '
+                          f'{st.reconnects if st else "?"}  re-enables {reenables}',
+                          file=sys.stdout)
                 next_sample += args.sample
             ex.spin_once(timeout_sec=max(0.0, min(next_pub, next_sample) - time.monotonic()))
+        bar.close()
         first, end = samples[0], samples[-1]
         rate = (end[2] - first[2]) / max(1e-9, end[0] - first[0])
         print(f'RSS start {first[1]} KiB, end {end[1]} KiB, change {end[1] - first[1]:+d} KiB '

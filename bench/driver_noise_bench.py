@@ -13,8 +13,8 @@ setup time, link losses per minute, the fraction of the run the driver was ENABL
 largest |position - last target| in counts at the end (only meaningful while ENABLED), CRC
 errors, timeouts, the longest wait with no byte from the board (the link is lost beyond
 reply_timeout x 3) and the load average at the end of the run.  ``--seed`` fixes which
-bytes the board corrupts (one stream per direction).  The baseline is the same run on a clean line (rate 0) in the same
-invocation; the ratio is time ENABLED against it.
+bytes the board corrupts (one stream per direction).  The baseline is the same run on a
+clean line (rate 0) in the same invocation; the ratio is time ENABLED against it.
 
 Run: ``source scripts/env.sh && flock /tmp/bench.lock python bench/driver_noise_bench.py``
 """
