@@ -53,7 +53,7 @@ LOADED_MACHINE = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
 LOADED_MACHINE_MOTION = {'state_timeout': 2.0, 'estimate_timeout': 2.0}  # likewise
 # The simulation's motor currents measure the model's tensions: REACHED waits until they
 # match the estimate's (the bodies at rest), and a lasting mismatch relocates the estimate.
-AT_REST = {'tension_tolerance': 0.5, 'settle_time': 0.6}
+AT_REST = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 2.0}
 BRANCH_CHECK = {'branch_residual': 1.0}
 CHANGES = ((0.0, 0.0, 0.0), BIG, SMALL, POINT)
 

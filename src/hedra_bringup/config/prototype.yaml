@@ -130,6 +130,9 @@ motion_node:
     tension_tolerance: 0.0      # N, REACHED also needs measured tensions this close to the
                                 # estimate's (at rest); 0 = not judged (the mock board measures
                                 # none; hardware untested) (motion)
+    settle_gain: 0.0            # 1/s, integral correction of the end's commands by the
+                                # encoders' error while settling; 0 = none (motion)
+    max_settle_correction: 0.002  # m, bound of that correction (motion)
     max_path_deviation: 0.01    # m off the planned path before ABORTED (motion)
     default_speed_scale: 0.3    # of the cable speeds for a goal giving 0: at 1.0 the simulated
                                 # prototype ends a 42 deg bend on another branch (motion)

@@ -71,6 +71,12 @@ FLOAT_PARAMETERS = {
                           'settle_time: the bodies have come to rest (0: not judged; for '
                           'tension measurements that match the model, e.g. the simulation)',
                           (0.0, 100.0)),
+    'settle_gain': (0.0, '1/s, after the path: integral correction of the commanded rest '
+                    'lengths by the encoders\' error to the plan\'s end (a proportional '
+                    'position loop holds a loaded cable short of its target; 0: none)',
+                    (0.0, 20.0)),
+    'max_settle_correction': (0.002, 'm, bound of that correction per actuator',
+                              (0.0, 0.01)),
     'max_path_deviation': (0.01, 'm, largest distance of the pose estimate from the planned '
                            'end-effector path before ABORTED (another branch)', (1e-3, 1.0)),
     'default_speed_scale': (0.3, 'fraction of the cable speeds for a goal that gives 0: on the '
@@ -156,7 +162,8 @@ class MotionNode(Node):
                                         p('default_timeout'), p('default_speed_scale'))
         self.run_settings = moveto.RunSettings(p('settle_time'), p('settle_timeout'),
                                                p('estimate_timeout'), p('max_path_deviation'),
-                                               p('tension_tolerance'))
+                                               p('tension_tolerance'), p('settle_gain'),
+                                               p('max_settle_correction'))
         self.period = 1.0 / p('stream_rate')
         self.feedback_period = 1.0 / p('feedback_rate')
 
@@ -479,6 +486,9 @@ class MotionNode(Node):
             with self._state_lock:
                 estimate = self._estimate
                 residual = self._residual
+                lengths = dict(self._rest_lengths) if self._rest_lengths else None
+            if lengths is not None:
+                run.observe_lengths(now, lengths)
             if residual is not None and residual[0] != seen_residual and \
                     residual[3] >= started:
                 seen_residual = residual[0]

@@ -157,6 +157,9 @@ class RunSettings:
     max_path_deviation: float = 0.01  # m from the planned end-effector path before ABORTED
     tension_tolerance: float = 0.0    # N, largest |measured - estimated| actuator tension
     #                                   while settling (0: tensions are not judged)
+    settle_gain: float = 0.0          # 1/s, integral correction of the end's commands by
+    #                                   the encoders' error while settling (0: none)
+    max_settle_correction: float = 0.002  # m, bound of that correction per actuator
 
 
 class PlanRun:
@@ -188,6 +191,8 @@ class PlanRun:
         self.last_residual = None  # N, largest |measured - estimated tension| of the newest
         self._within_since = None
         self._pose_inside = False
+        self.correction = {name: 0.0 for name in plan.actuator_names}  # m, added while settling
+        self._lengths_time = None
 
     def elapsed(self, now):
         """Return the plan's time at ``now`` (0 at its start, may exceed its duration)."""
@@ -198,8 +203,37 @@ class PlanRun:
         return MOVING if now < self.end_time else SETTLING
 
     def command(self, now):
-        """Return ``{actuator: rest length m}`` to command at ``now`` (the end once done)."""
-        return self.plan.sample(self.elapsed(now))
+        """
+        Return ``{actuator: rest length m}`` to command at ``now`` (the end once done).
+
+        While settling, the end plus :attr:`correction` (see :meth:`observe_lengths`).
+        """
+        lengths = self.plan.sample(self.elapsed(now))
+        if now < self.end_time:
+            return lengths
+        return {name: value + self.correction.get(name, 0.0) for name, value in lengths.items()}
+
+    def observe_lengths(self, now, lengths):
+        """
+        Take the encoders' rest lengths ``{actuator: m}`` received at ``now``.
+
+        While settling, with ``settle_gain`` > 0, the correction of each actuator's command
+        integrates the end's rest length minus the measured one (bounded by
+        ``max_settle_correction``): a position loop that holds a loaded cable short of its
+        target (a proportional one does) still brings the encoders, and so the estimate, to
+        the plan's end.
+        """
+        cfg = self.settings
+        last, self._lengths_time = self._lengths_time, now
+        if cfg.settle_gain <= 0.0 or now < self.end_time or last is None:
+            return
+        dt = min(max(0.0, now - last), 0.1)
+        end = self.plan.sample(self.plan.duration)
+        bound = cfg.max_settle_correction
+        for name, target in end.items():
+            if name in lengths:
+                value = self.correction[name] + cfg.settle_gain * (target - lengths[name]) * dt
+                self.correction[name] = min(bound, max(-bound, value))
 
     def progress(self, now):
         """Return the fraction of the path done, 0..1."""

@@ -240,3 +240,24 @@ def test_tensions_are_not_judged_with_a_zero_tolerance():
     r.observe(101.0, (0.02, 0.0, 0.25), IDENTITY)
     r.observe(101.31, (0.02, 0.0, 0.25), IDENTITY)
     assert r.outcome(101.31)[0] == moveto.REACHED
+
+
+def test_settling_corrects_the_commands_until_the_encoders_reach_the_end():
+    """A loaded cable held 0.4 mm short: the command moves past the end until it is not."""
+    settings = moveto.RunSettings(settle_time=0.3, settle_timeout=2.0, estimate_timeout=0.5,
+                                  max_path_deviation=0.01, settle_gain=2.0,
+                                  max_settle_correction=0.002)
+    r = run(settings)
+    r.observe_lengths(100.5, {'a0': 0.2904})  # moving: no correction
+    assert r.command(100.6)['a0'] == pytest.approx(0.288)
+    measured, t = 0.2804, 101.0
+    for _ in range(100):  # the motor stays 0.4 mm behind its command
+        r.observe_lengths(t, {'a0': measured})
+        measured = r.command(t)['a0'] + 0.0004
+        t += 0.02
+    assert measured == pytest.approx(0.28, abs=2e-5)
+    assert r.correction['a0'] == pytest.approx(-0.0004, abs=2e-5)
+    for _ in range(500):  # an encoder that never follows: the correction stays bounded
+        r.observe_lengths(t, {'a0': 0.29})
+        t += 0.02
+    assert r.command(t)['a0'] == pytest.approx(0.28 - 0.002)

@@ -42,7 +42,7 @@ DRIVER_PARAMS = {'ki': 0.05, 'i_limit': 1.0, 'reply_timeout': 0.2, 'retries': 4,
 # The simulated motor currents measure the model's cable tensions: motion_node judges
 # arrival on them too (the bodies at rest, not only the encoders' estimate), and
 # estimate_node relocates its estimate when they show another equilibrium.
-MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6}
+MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 2.0}
 ESTIMATE_PARAMS = {'branch_residual': 1.0}
 
 
