@@ -12,7 +12,9 @@ topics, services, parameters and the threads.
 """
 
 import os
+import signal
 import sys
+import threading
 from typing import Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -32,6 +34,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -73,8 +76,9 @@ PARAMETERS = {
                                                      'than this (or unset) is stale and '
                                                      'rejected, s'),
     'reply_timeout': _float_param(0.04, 0.002, 1.0, 'wait for one reply, s (per attempt)'),
-    'retries': _int_param(2, 0, 10, 'extra attempts of a request; the link is lost after '
-                                    'reply_timeout * (retries + 1) without a byte'),
+    'retries': _int_param(2, 0, 10, 'the link is lost after reply_timeout * (retries + 1) '
+                                    'without a byte; a request is asked again within that '
+                                    'whenever its reply is overdue'),
     'garbled_timeout': _float_param(1.0, 0.01, 60.0, 'the link is lost after this long with '
                                                      'bytes but no valid frame arriving, s'),
     'reconnect_backoff_initial': _float_param(0.1, 0.001, 10.0, 'first reconnect delay, s'),
@@ -506,7 +510,13 @@ class Autostart:
 
 def main(args=None):
     """Run the driver node (configure/activate through its lifecycle services or autostart)."""
-    rclpy.init(args=args)
+    # SIGINT and SIGTERM only ask the spin to end: rclpy's own handling raises
+    # KeyboardInterrupt inside whatever callback runs, which the EventsExecutor reports as
+    # '[FATAL] Exception in timers callback', or shuts the context down under it.
+    stop = threading.Event()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     try:
         executor = make_executor()
         node = DriverNode()
@@ -524,7 +534,7 @@ def main(args=None):
                 'unconfigured: waiting for configure and activate on /driver_node/change_state '
                 '(or run with -p autostart:=true)')
         executor.add_node(node)
-        spin(executor)
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -26,8 +26,9 @@ Every call is bounded in time.  The link is lost on silence, an I/O error or a b
 from the board for ``timeout · (retries + 1)`` while a request waits, or no *valid* frame for
 ``garbled_timeout`` (bytes that fail their CRC show the board is alive, they do not answer).
 A CRC error, a NACK or a reply that does not fit its request is not a loss: a blocking
-:meth:`SerialLink.request` tries again, and raises :class:`NoReply` (the link stays up) when
-every attempt went unanswered while the board was still heard.  State shared with the reader
+:meth:`SerialLink.request` tries again whenever its reply is overdue, and raises
+:class:`NoReply` (the link stays up) when every attempt within ``timeout · (retries + 1)``
+went unanswered while the board was still heard.  State shared with the reader
 thread is guarded by one lock.
 
 The host numbers requests 1 ... 255 and skips 0 (the SEQ of the board's boot HELLO).
@@ -127,8 +128,9 @@ class SerialLink:
         """
         Configure the link (nothing is opened yet: call :meth:`poll` or :meth:`connect`).
 
-        :param timeout: seconds to wait for one reply (per attempt).
-        :param retries: extra attempts after the first before the link is declared lost.
+        :param timeout: seconds a reply may take (an attempt is repeated sooner once its
+            reply is overdue, ``reply_due``).
+        :param retries: the link is lost after ``timeout · (retries + 1)`` without a byte.
         :param settle_delay: seconds to wait after opening before the handshake.
         :param backoff_initial: first reconnect delay, doubled per failure up to
             ``backoff_max``.
@@ -288,6 +290,7 @@ class SerialLink:
             self._last_bytes = None
             self.last_status = None
         self._start_reader()
+        self.reply_due = self.timeout  # until the HELLO says how long the frames are
         hello = self._transact(p.HelloReq())
         if not isinstance(hello, p.Hello):
             raise LinkLost(f'expected HELLO, got {hello}')
@@ -640,20 +643,42 @@ class SerialLink:
         return entry
 
     def _transact(self, msg: p.Message) -> p.Message:
-        """Write ``msg`` and wait for its reply, with retries (raises LinkLost)."""
-        for _attempt in range(self.retries + 1):
-            entry = self._write(msg, waited=True)
-            entry.event.wait(self.timeout)
+        """
+        Write ``msg`` and wait for its reply, with retries (raises LinkLost).
+
+        For ``timeout · (retries + 1)`` in all, a new attempt whenever the last one's reply
+        is overdue (``reply_due``, at most ``timeout``): a request the line corrupted on its
+        way gets no reply at all, and waiting out ``timeout`` for each would leave the
+        board silent for the whole bound.  A reply to any attempt answers.
+        """
+        window = self.timeout * (self.retries + 1)
+        start = self.clock()
+        entries: List[_Pending] = []
+        answered = False
+        try:
+            while True:
+                entry = self._write(msg, waited=True)
+                entries.append(entry)
+                left = start + window - self.clock()
+                entry.event.wait(max(0.0, min(self.reply_due, left)))
+                with self._lock:
+                    if self._fault is not None:
+                        raise LinkLost(self._fault)
+                    for e in entries:
+                        if e.reply is not None:
+                            answered = True
+                            return e.reply
+                if self.clock() - start >= window:
+                    break
+        finally:
             with self._lock:
-                if self._fault is not None:
-                    raise LinkLost(self._fault)
-                if entry.reply is not None:
-                    return entry.reply
-                if self._pending.get(entry.seq) is entry:
-                    del self._pending[entry.seq]
-                    self.timeouts += 1
-        why = f'no reply to {p.TYPE_NAMES.get(msg.TYPE)} after {self.retries + 1} attempts ' \
-              f'of {self.timeout * 1000:.0f} ms'
+                for e in entries:
+                    if self._pending.get(e.seq) is e:
+                        del self._pending[e.seq]  # its late reply is ignored
+                        if not answered:
+                            self.timeouts += 1
+        why = f'no reply to {p.TYPE_NAMES.get(msg.TYPE)} after {len(entries)} attempts ' \
+              f'in {window * 1000:.0f} ms'
         with self._lock:
             heard = self._last_bytes is not None and \
                 self.clock() - self._last_bytes <= self.timeout * (self.retries + 1)

@@ -80,7 +80,7 @@ def test_silence_times_out_and_loses_link(board):
     with pytest.raises(LinkLost):
         link.request(p.GetStatus())
     assert time.monotonic() - start < 0.2, 'loss must be detected within 200 ms'
-    assert link.timeouts == 3 and link.state == DISCONNECTED
+    assert link.timeouts >= 3 and link.state == DISCONNECTED  # an attempt per overdue reply
     assert poll_until(link, 3.0)
     assert link.reconnects == 1
 
