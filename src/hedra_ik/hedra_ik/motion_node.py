@@ -391,6 +391,11 @@ class MotionNode(Node):
                     goal_handle.abort()
             if self._goal_handle is goal_handle:
                 self._goal_handle = None
+                if code == moveto.REACHED:
+                    # at rest on its last command: a next goal needs no hold, which would
+                    # command the encoders' rest lengths, a loaded cable's position loop
+                    # error short of that command (the settling correction lost)
+                    self._last_command_time = -math.inf
         text = (f'MoveTo {code} after {result.elapsed:.2f} s: error '
                 f'{result.position_error * 1e3:.2f} mm {math.degrees(result.angle_error):.2f} '
                 'deg' + (f'; {message}' if message else ''))
