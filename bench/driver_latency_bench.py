@@ -1,55 +1,59 @@
 #!/usr/bin/env python3
 """
-Latency from a PoseStamped on /hedra/goal_pose to the SET_TARGETS bytes written, IK in loop.
+Latency from a PoseStamped on /hedra/goal_pose to the SET_TARGETS bytes written, planner in loop.
+
+A topic goal is a MoveTo goal of motion_node (its own action client): it is planned (the
+motion planner in motion_node's child process) and streamed; this measures the time from
+the publish to the first SET_TARGETS the driver writes for the plan's first command.
 
 A split deployment, every part in its own process: the mock board (``hedra-mock-board`` on a
 pty at ``--baud``), hedra_driver's ``DriverNode`` (on its own executor, as its ``main``
-runs it), hedra_ik's ``IKNode`` with the force-density IK on the prototype (the
-profile ``config/prototype_force_density.yaml`` when hedra_ik has the ``ik`` field, else the
-built-in ``prototype``; the IK process checks that its solver is the QP ``IKSolver``), and
-this bench's publisher.  Times are ``time.monotonic()`` (CLOCK_MONOTONIC, one clock for all
-processes on Linux): just before ``publish`` in the bench, and in the driver process at
+runs it), hedra_ik's ``MotionNode`` and ``EstimateNode`` on the prototype (on hedra_common's
+HandOverExecutor, as motion_node's ``main`` runs it; its planner process a child), and this
+bench's publisher.  Times are
+``time.monotonic()`` (CLOCK_MONOTONIC, one clock for all processes on Linux): just before
+``publish`` in the bench, in the motion process when its goal_pose callback starts and when
+it publishes the goal's first planned CableCommand, and in the driver process at
 ``SerialLink.on_write`` right after the frame is written to the port.
 
-The IK and driver processes spin ``--executor``: ``events`` (rclpy.experimental.EventsExecutor,
-what the nodes' ``main`` runs; the default) or ``single`` (rclpy's SingleThreadedExecutor), both
+The driver process spins ``--executor``: ``events`` (rclpy.experimental.EventsExecutor, what
+the node's ``main`` runs; the default) or ``single`` (rclpy's SingleThreadedExecutor), both
 in ``spin_once`` steps; ``single,events`` measures every driver on both, alternating in every
 round.
 
 ``--deployment graph`` (or ``split,graph``, alternating in every round) measures the
 project's main deployment, one process: :class:`hedra_bringup.graph.HedraGraph` as
-``hedra-bringup --hardware mock --profile prototype`` builds it (ik_node, driver_node and
-gripper_node, the prototype calibration with the gripper on motor 3, hedra-mock-board with 4
-motors as its child), with ik_node's ``profile`` overridden to the force-density IK (the
-process refuses to run otherwise) and the same hooks installed before its executors spin;
-``--graph-executor`` picks HedraGraph's executor(s): ``events`` (hedra-bringup's default),
-``single``, ``handover``, ``multi`` or a comma-separated list.  The split
-deployment keeps this bench's own 3-actuator calibration and mock board.
+``hedra-bringup --hardware mock --profile prototype`` builds it (ik_node, driver_node,
+gripper_node, estimate_node and motion_node, the prototype calibration with the gripper on
+motor 3, hedra-mock-board with 4 motors as its child), the same hooks installed before its
+executors spin; ``--graph-executor`` picks HedraGraph's executor(s): ``events``
+(hedra-bringup's default), ``single``, ``handover``, ``multi`` or a comma-separated list.  The
+split deployment keeps this bench's own 3-actuator calibration and mock board.
 
-Goals alternate every ``--period`` s between the upright reference pose and a pose 0.1 rad
-bent (both solved); 0.25 s lets the motors settle between goals, 0.02 s streams them as a
-planner would (50 Hz).  Each goal is followed by its ``header.stamp`` (the IK call, the
-CableCommand's ``goal`` and the driver callback that handles it).  Two latencies per goal:
-*matched*, from its publish to the first SET_TARGETS written once the driver's callback has
-this goal's CableCommand (valid at any rate), and *first differing*, the historic measure:
-to the first SET_TARGETS after the publish whose targets differ from the last ones before it
-(valid only when the motors settle between goals; while they ramp, every cycle tick differs).
+Goals alternate every ``--period`` s between the upright reference pose and a pose of rest
+lengths (-4, +2, +2) mm off it (forward statics); 2 s lets each plan end and settle.  Each
+goal is followed by its ``header.stamp`` (motion_node's callback, the CableCommand's ``goal``
+and the driver callback that handles it).  Two latencies per goal: *matched*, from its
+publish to the first SET_TARGETS written once the driver's callback has this goal's first
+planned CableCommand (not the hold a preempting goal sends first), and *first differing*:
+to the first SET_TARGETS after the publish whose targets differ from the last ones before it.
 Reported in the same run:
 
-- ``ik hop``: publish -> the CableCommand received by a subscriber in the bench process
-  (IK solve plus two DDS hops: the floor any driver sees);
+- ``motion hop``: publish -> the goal's first planned CableCommand received by a subscriber
+  in the bench process (motion_node's action round trip, the plan, two DDS hops: the floor
+  any driver sees);
 - ``driver``: publish -> SET_TARGETS written, with this checkout's driver;
 - ``baseline`` (``--baseline-rev REV``, default the commit before split-phase I/O): the same
   measurement with the driver code of ``REV`` (``git archive`` into a temporary directory),
   so the ratio compares both drivers on the same machine at the same time; the two drivers
   alternate ``--rounds`` times (fresh processes each time) so that drifting load hits both.
-- a breakdown per hop from the IK process's callback start and end (and inside it: when
-  ``solve_pose`` returns, when ``publish`` starts and returns) and the driver process's
-  command callback start.
+- a breakdown per hop: to motion_node's goal_pose callback, from it to the first planned
+  CableCommand published (goal round trip and plan), and the driver process's command
+  callback start.
 
-Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 200
+Run: ``source scripts/env.sh && python bench/driver_latency_bench.py --goals 40
 [--executor single,events] [--deployment split,graph --graph-executor multi,events]
-[--period 0.02 --goals 1000] [--no-ik-hop]`` (under ``flock /tmp/bench.lock``)
+[--no-motion-hop]`` (under ``flock /tmp/bench.lock``)
 """
 
 import argparse
@@ -70,38 +74,21 @@ from hedra_common.qos import COMMAND_QOS
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 BASELINE_REV = '28c8db8~1'  # the last driver with blocking request/reply on the cycle path
-FD_PROFILE = 'prototype_force_density.yaml'
 
 
-# ---------------------------------------------------------------------- IK (shared)
+# ---------------------------------------------------------------------- goals
 
-def force_density_profile():
-    """Return the IK profile argument that selects the force-density QP on the prototype."""
-    try:
-        import hedra_ik.underactuated  # noqa: F401 - newer hedra_ik: the profile's ik field
-    except ImportError:
-        return 'prototype'  # older hedra_ik: the built-in prototype is the QP
-    from ament_index_python.packages import get_package_share_directory
-    for base in (os.path.join(get_package_share_directory('hedra_ik'), 'config'),
-                 os.path.join(ROOT, 'src', 'hedra_ik', 'config')):
-        path = os.path.join(base, FD_PROFILE)
-        if os.path.exists(path):
-            return path
-    raise SystemExit(f'no {FD_PROFILE}: cannot select the force-density IK')
-
-
-def make_solver(profile):
-    """Return the force-density solver of ``profile`` (refuses any other IK)."""
-    from hedra_ik.solver import IKSolver
-    try:
-        from hedra_ik.ik_interface import solver_for
-        solver = solver_for(profile)
-    except ImportError:
-        solver = IKSolver(profile)
-    if type(solver) is not IKSolver:
-        raise SystemExit(f'profile {profile} does not select the force-density IK '
-                         f'({type(solver).__name__})')
-    return solver
+def goal_poses():
+    """Return the reference rest length and two prototype poses (position, quaternion)."""
+    import numpy as np
+    from hedra_ik.ik_interface import solver_for
+    uik = solver_for('prototype')
+    bent = uik.fs.solve_vectors(uik.passive_l0, uik.reference_l0 + np.array([-0.004, 0.002,
+                                                                             0.002]),
+                                uik.reference_eq)
+    return float(uik.reference_l0[0]), [
+        (tuple(float(v) for v in eq.ee_position), tuple(float(v) for v in eq.ee_quat))
+        for eq in (uik.reference_eq, bent)]
 
 
 def stamp_ns(stamp):
@@ -140,63 +127,67 @@ def wait_for_stdin_eof():
 
 # ---------------------------------------------------------------------- roles
 
-def instrument_ik(node):
-    """Time IKNode's goal callback (start, solve, publish, end); return the list it fills."""
-    calls = []
-    on_goal = node._on_goal
-    marks = {}
-    solve_pose, publish = node.solver.solve_pose, node._cmd_pub.publish
-
-    def timed_solve(*a, **kw):  # instance attributes shadow the methods the callback calls
-        result = solve_pose(*a, **kw)
-        marks['solved'] = time.monotonic()
-        return result
-
-    def timed_publish(msg):
-        marks['publish'] = time.monotonic()
-        publish(msg)
-        marks['published'] = time.monotonic()
-    node.solver.solve_pose, node._cmd_pub.publish = timed_solve, timed_publish
-
-    def timed(msg):  # the subscription holds the bound method: wrap what it calls
-        marks.clear()
-        t0 = time.monotonic()
-        on_goal(msg)
-        calls.append((t0, time.monotonic(), stamp_ns(msg.header.stamp), marks.get('solved'),
-                      marks.get('publish'), marks.get('published')))
-    node._goal_sub.callback = timed
-    return calls
+def is_planned(msg):
+    """Tell a planned CableCommand of motion_node from its hold commands."""
+    return msg.message.startswith('MoveTo ')
 
 
-def check_force_density(node):
-    """Exit unless the IK node's solver is the force-density QP ``IKSolver``."""
-    from hedra_ik.solver import IKSolver
-    if type(node.solver) is not IKSolver:
-        print(f'ERR IK is {type(node.solver).__name__}, not the force-density IKSolver',
-              flush=True)
-        raise SystemExit(1)
+def instrument_motion(node):
+    """Time MotionNode's goal_pose callback and each goal's first planned command."""
+    calls, first = [], {}
+    for sub in node.subscriptions:
+        if sub.topic_name == '/hedra/goal_pose':
+            on_goal = sub.callback
+
+            def timed(msg, on_goal=on_goal):
+                calls.append((time.monotonic(), stamp_ns(msg.header.stamp)))
+                on_goal(msg)
+            sub.callback = timed
+    for pub in node.publishers:
+        if pub.topic_name == '/hedra/cable_command':
+            publish = pub.publish
+
+            def timed_publish(msg, publish=publish):
+                stamp = stamp_ns(msg.goal.header.stamp)
+                if is_planned(msg) and stamp not in first:
+                    first[stamp] = time.monotonic()
+                publish(msg)
+            pub.publish = timed_publish
+    return calls, first
 
 
-def role_ik(args):
-    """IK process: IKNode with the force-density IK, spun until stdin closes."""
+def motion_record(hooks):
+    calls, first = hooks
+    return [(t, stamp, first.get(stamp)) for t, stamp in calls]
+
+
+def role_motion(args):
+    """Motion process: MotionNode and EstimateNode on the prototype, until stdin closes."""
     import rclpy
-    from hedra_ik.ik_node import IKNode
+    from hedra_common.executors import HandOverExecutor
+    from hedra_ik.estimate_node import EstimateNode
+    from hedra_ik.motion_node import MotionNode
     from rclpy.parameter import Parameter
     rclpy.init()
-    node = IKNode(parameter_overrides=[Parameter('profile', value=args.profile)])
-    check_force_density(node)
-    calls = instrument_ik(node)
-    ex = make_executor(args.executor)
+    node = MotionNode(parameter_overrides=[Parameter('profile', value='prototype'),
+                                           Parameter('calibration_file',
+                                                     value=args.calibration)])
+    estimate = EstimateNode(parameter_overrides=[Parameter('profile', value='prototype')])
+    hooks = instrument_motion(node)
+    ex = HandOverExecutor(num_threads=4)
     ex.add_node(node)
+    ex.add_node(estimate)
     done = wait_for_stdin_eof()
-    print(f'READY ik {type(node.solver).__name__} {node.solver.model.name} '
-          f'{type(ex).__name__}', flush=True)
-    while not done.is_set():
-        ex.spin_once(timeout_sec=0.05)
+    print(f'READY motion {node.model.name} {type(ex).__name__}', flush=True)
+    thread = threading.Thread(target=ex.spin, daemon=True)
+    thread.start()
+    done.wait()
+    ex.shutdown()
     node.destroy_node()
+    estimate.destroy_node()
     rclpy.try_shutdown()
     with open(args.out, 'w') as f:
-        json.dump(calls, f)
+        json.dump(motion_record(hooks), f)
 
 
 def instrument_driver(drv):
@@ -228,7 +219,8 @@ def instrument_driver(drv):
             on_command = sub.callback
 
             def timed(msg, on_command=on_command):
-                entered.append((time.monotonic(), stamp_ns(msg.goal.header.stamp)))
+                if msg.message.startswith('MoveTo '):  # a planned command, not a hold
+                    entered.append((time.monotonic(), stamp_ns(msg.goal.header.stamp)))
                 on_command(msg)
             sub.callback = timed
     return writes, entered, deferred
@@ -292,9 +284,9 @@ def role_graph(args):
     One-process deployment: HedraGraph as ``hedra-bringup --hardware mock`` builds it.
 
     The bringup profile ``prototype`` with its calibration and the mock board as a child
-    process, ik_node's ``profile`` overridden to the force-density IK, on the
-    ``--graph-executor``; the IK and driver hooks are installed before the executors spin.
-    Writes the driver's record to ``--out`` and the IK calls to ``--ik-out``.
+    process, on the ``--graph-executor``; the motion and driver hooks are installed before
+    the executors spin.  Writes the driver's record to ``--out`` and motion_node's to
+    ``--motion-out``.
     """
     from hedra_bringup.graph import HedraGraph
     switch_interval()
@@ -302,13 +294,11 @@ def role_graph(args):
 
     class BenchGraph(HedraGraph):
         def _start_executors(self):
-            check_force_density(self.nodes['ik_node'])
-            hooks['ik'] = instrument_ik(self.nodes['ik_node'])
+            hooks['motion'] = instrument_motion(self.nodes['motion_node'])
             hooks['driver'] = instrument_driver(self.nodes['driver_node'])
             super()._start_executors()
 
     graph = BenchGraph('prototype', 'mock', baud=args.baud, executor=args.graph_executor,
-                       overrides={'ik_node': {'profile': args.profile}},
                        log_dir=os.path.dirname(args.out))
     try:
         graph.start()
@@ -316,9 +306,8 @@ def role_graph(args):
         drv = graph.nodes['driver_node']
         spun = graph.io_executor or graph.executor
         print(f'READY graph {args.graph_executor} ({type(spun).__name__} for ik_node and '
-              f'driver_node) ik {type(graph.nodes["ik_node"].solver).__name__} board '
-              f'{graph.port} calibration {os.path.basename(graph.calibration_file)}',
-              flush=True)
+              f'driver_node) board {graph.port} calibration '
+              f'{os.path.basename(graph.calibration_file)}', flush=True)
         while not done.wait(0.2):
             ok, reason = graph.healthy()
             if not ok:
@@ -330,8 +319,8 @@ def role_graph(args):
         graph.stop()
     with open(args.out, 'w') as f:
         json.dump({'writes': writes, 'counters': counters, 'entered': entered}, f)
-    with open(args.ik_out, 'w') as f:
-        json.dump(hooks['ik'], f)
+    with open(args.motion_out, 'w') as f:
+        json.dump(motion_record(hooks['motion']), f)
 
 
 # ---------------------------------------------------------------------- the bench
@@ -374,7 +363,7 @@ def percentiles(values_ms):
             'max': got[-1]}
 
 
-def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
+def run_pass(args, tmp, label, driver_pythonpath, poses):
     """One measurement with the driver code on ``driver_pythonpath`` (None: this checkout)."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
@@ -384,13 +373,13 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
 
     link, cal = os.path.join(tmp, f'board-{label}'), os.path.join(tmp, 'cal.yaml')
     out = os.path.join(tmp, f'writes-{label}.json')
-    ik_out = os.path.join(tmp, f'ik-{label}.json')
+    motion_out = os.path.join(tmp, f'motion-{label}.json')
     me = os.path.abspath(__file__)
     log_path = os.path.join(tmp, f'driver-{label}.log')
     log = open(log_path, 'w')
     if args.deployment == 'graph':  # one process: HedraGraph, its mock board a child
-        graph, ready = start([sys.executable, me, '--role', 'graph', '--profile', profile,
-                              '--baud', str(args.baud), '--out', out, '--ik-out', ik_out,
+        graph, ready = start([sys.executable, me, '--role', 'graph',
+                              '--baud', str(args.baud), '--out', out, '--motion-out', motion_out,
                               '--graph-executor', args.graph_executor],
                              what='graph', stderr=log)
         print(f'# {label}: {ready}', flush=True)
@@ -406,18 +395,19 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
                                '--executor', args.executor], env=env, what='driver',
                               stderr=log)
         print(f'# {label}: {ready}', flush=True)
-        ik, ready_ik = start([sys.executable, me, '--role', 'ik', '--profile', profile,
-                              '--out', ik_out, '--executor', args.executor], what='ik')
-        print(f'# {label}: {ready_ik}', flush=True)
-        procs = [ik, driver]
+        motion, ready_motion = start([sys.executable, me, '--role', 'motion', '--calibration',
+                                      cal, '--out', motion_out], what='motion')
+        print(f'# {label}: {ready_motion}', flush=True)
+        procs = [motion, driver]
     node = rclpy.create_node(f'driver_latency_bench_{label}')
     qos = COMMAND_QOS
     goal_pub = node.create_publisher(PoseStamped, '/hedra/goal_pose', qos)
     commands = []
-    if not args.no_ik_hop:
+    if not args.no_motion_hop:
         node.create_subscription(CableCommand, '/hedra/cable_command',
                                  lambda m: commands.append((time.monotonic(), m.status,
-                                                            stamp_ns(m.goal.header.stamp))),
+                                                            stamp_ns(m.goal.header.stamp)))
+                                 if m.message.startswith('MoveTo ') else None,
                                  qos)
     enable = node.create_client(SetBool, '/driver_node/enable')
     ex = SingleThreadedExecutor()
@@ -428,9 +418,10 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         msg = PoseStamped()
         msg.header.frame_id = 'hedra_base'
         msg.header.stamp = node.get_clock().now().to_msg()
-        (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) = res.goal_position
+        position, quat = res
+        (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) = position
         (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
-         msg.pose.orientation.w) = res.goal_orientation
+         msg.pose.orientation.w) = quat
         t_pub = time.monotonic()
         goal_pub.publish(msg)
         return t_pub, stamp_ns(msg.header.stamp)
@@ -443,12 +434,12 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         while time.monotonic() < deadline and not (
                 goal_pub.get_subscription_count() >= 1 and
                 node.count_publishers('/hedra/cable_command') >= 1 and
-                node.count_subscribers('/hedra/cable_command') >= 2 - args.no_ik_hop and
+                node.count_subscribers('/hedra/cable_command') >= 2 - args.no_motion_hop and
                 enable.service_is_ready()):
             ex.spin_once(timeout_sec=0.05)
         # A driver that cannot be enabled or never follows a command (the graph on rclpy's
         # MultiThreadedExecutor lost its link on the idle VM) is recorded as a failure of
-        # this pass; its goals are still sent (IK rows; every goal counts as missing).
+        # this pass; its goals are still sent (every goal counts as missing).
         assert enable.wait_for_service(timeout_sec=5.0), 'no /driver_node/enable'
         fut = enable.call_async(SetBool.Request(data=True))
         ex.spin_until_future_complete(fut, timeout_sec=10.0)
@@ -481,20 +472,20 @@ def run_pass(args, tmp, label, driver_pythonpath, poses, profile):
         warnings = [line.strip() for line in f if '[WARN]' in line or '[ERROR]' in line]
     with open(out) as f:
         data = json.load(f)
-    with open(ik_out) as f:
-        ik_calls = json.load(f)
-    return dict(analyse(args, pubs, data, ik_calls, commands), label=label,
+    with open(motion_out) as f:
+        motion_calls = json.load(f)
+    return dict(analyse(args, pubs, data, motion_calls, commands), label=label,
                 counters=[data['counters']], warnings=warnings, failures=failures,
                 not_ok=sum(st != CableCommand.OK for _, st, _ in commands))
 
 
-def analyse(args, pubs, data, ik_calls, commands):
-    """Split each goal's path into hops; goals are matched to IK calls etc. by goal stamp."""
+def analyse(args, pubs, data, motion_calls, commands):
+    """Split each goal's path into hops; goals are matched to motion calls etc. by stamp."""
     writes = data['writes']
     write_times = [t for t, _ in writes]
-    ik_by_stamp, cb_by_stamp, hop_by_stamp = {}, {}, {}
-    for a, b, stamp, *split in ik_calls:
-        ik_by_stamp.setdefault(stamp, (a, b, *split))
+    motion_by_stamp, cb_by_stamp, hop_by_stamp = {}, {}, {}
+    for entered, stamp, first in motion_calls:
+        motion_by_stamp.setdefault(stamp, (entered, first))
     for t, stamp in data.get('entered', []):
         cb_by_stamp.setdefault(stamp, t)
     for t, _, stamp in commands:
@@ -503,11 +494,10 @@ def analyse(args, pubs, data, ik_calls, commands):
     missing, missing_matched = [], []
     for k, (t_pub, stamp) in enumerate(pubs):
         if k < 2:
-            continue  # the first two goals warm up the solver and the link
+            continue  # the first two goals warm up the planner and the link
         end = pubs[k + 1][0] if k + 1 < len(pubs) else t_pub + args.period
-        # The historic measure: the first SET_TARGETS after the publish that differs from the
-        # last one before it (valid when the motors have settled between goals: --period
-        # 0.25 s; at a streaming rate every cycle tick while moving differs).
+        # The first SET_TARGETS after the publish that differs from the last one before it
+        # (valid when the motors have settled between goals).
         i = bisect.bisect_left(write_times, t_pub)
         last = writes[i - 1][1] if i else ''
         first = next((t for t, w in writes[i:] if t < end and w != last), None)
@@ -516,7 +506,7 @@ def analyse(args, pubs, data, ik_calls, commands):
         else:
             out['driver'].append((first - t_pub) * 1e3)
         # Matched: the first SET_TARGETS written once the driver's callback has this goal's
-        # CableCommand (at any rate; a deferred command is sent by the next cycle tick).
+        # first planned CableCommand (a deferred command is sent by the next cycle tick).
         cb = cb_by_stamp.get(stamp)
         j = bisect.bisect_left(write_times, cb) if cb is not None else len(writes)
         written = write_times[j] if j < len(writes) else None
@@ -526,26 +516,22 @@ def analyse(args, pubs, data, ik_calls, commands):
             out['matched'].append((written - t_pub) * 1e3)
         if stamp in hop_by_stamp:
             out['hop'].append((hop_by_stamp[stamp] - t_pub) * 1e3)
-        call = ik_by_stamp.get(stamp)
+        call = motion_by_stamp.get(stamp)
         if call is not None:
-            out['to_ik'].append((call[0] - t_pub) * 1e3)
-            out['in_ik'].append((call[1] - call[0]) * 1e3)
-            if len(call) == 5 and None not in call:  # solved, publish starts, published
-                out['ik_solve'].append((call[2] - call[0]) * 1e3)
-                out['ik_build'].append((call[3] - call[2]) * 1e3)
-                out['ik_publish'].append((call[4] - call[3]) * 1e3)
-                out['ik_rest'].append((call[1] - call[4]) * 1e3)
-            if written is not None:
-                out['after_ik'].append((written - call[1]) * 1e3)
-            if cb is not None:
-                out['to_drv'].append((cb - call[1]) * 1e3)
+            out['to_motion'].append((call[0] - t_pub) * 1e3)
+            if call[1] is not None:
+                out['in_motion'].append((call[1] - call[0]) * 1e3)
+                if written is not None:
+                    out['after_motion'].append((written - call[1]) * 1e3)
+                if cb is not None:
+                    out['to_drv'].append((cb - call[1]) * 1e3)
         if cb is not None and written is not None:
             out['in_drv'].append((written - cb) * 1e3)
     return dict(out, missing=missing, missing_matched=missing_matched, goals=len(pubs) - 2)
 
 
-SERIES = ('driver', 'matched', 'hop', 'to_ik', 'in_ik', 'ik_solve', 'ik_build', 'ik_publish',
-          'ik_rest', 'after_ik', 'to_drv', 'in_drv')
+SERIES = ('driver', 'matched', 'hop', 'to_motion', 'in_motion', 'after_motion', 'to_drv',
+          'in_drv')
 
 
 def merge(passes):
@@ -581,55 +567,52 @@ def baseline_tree(rev, tmp):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    ap.add_argument('--goals', type=int, default=200)
-    ap.add_argument('--period', type=float, default=0.25)
+    ap.add_argument('--goals', type=int, default=40)
+    ap.add_argument('--period', type=float, default=2.0)
     ap.add_argument('--baud', type=int, default=115200)
     ap.add_argument('--baseline-rev', default=BASELINE_REV,
                     help='git revision of the baseline driver ("none": skip the baseline)')
     ap.add_argument('--rounds', type=int, default=2,
                     help='alternate the drivers this many times (goals split between rounds)')
     ap.add_argument('--executor', default='events', type=executor_list,
-                    help='executor of the IK and driver processes (both drivers): events '
+                    help='executor of the driver processes (both drivers): events '
                          '(rclpy.experimental.EventsExecutor, what the nodes\' main runs; '
                          'default) or single (rclpy\'s SingleThreadedExecutor); '
                          '"single,events" measures both, alternating in every round')
     ap.add_argument('--deployment', default='split', type=deployment_list,
-                    help='split: mock board, driver, IK and bench in four processes; graph: '
-                         'HedraGraph (ik_node, driver_node, gripper_node and the mock board '
-                         'as hedra-bringup --hardware mock builds them) and the bench; '
+                    help='split: mock board, driver, motion_node and bench in four '
+                         'processes; graph: HedraGraph (ik_node, driver_node, gripper_node, '
+                         'estimate_node, motion_node and the mock board as hedra-bringup '
+                         '--hardware mock builds them) and the bench; '
                          '"split,graph" measures both, alternating in every round')
     ap.add_argument('--graph-executor', default='events', type=graph_executor_list,
                     help='HedraGraph executor(s) of the graph deployment: events (the '
                          'default of hedra-bringup), single, handover, multi, or a '
                          'comma-separated list (each alternates in every round)')
-    ap.add_argument('--no-ik-hop', action='store_true',
-                    help='no CableCommand subscriber in the bench (the driver is the IK\'s '
-                         'only reader; no "ik hop" row)')
-    ap.add_argument('--role', choices=['bench', 'ik', 'driver', 'graph'], default='bench')
-    ap.add_argument('--ik-out')
+    ap.add_argument('--no-motion-hop', action='store_true',
+                    help='no CableCommand subscriber in the bench (the driver is '
+                         'motion_node\'s only reader; no "motion hop" row)')
+    ap.add_argument('--role', choices=['bench', 'motion', 'driver', 'graph'], default='bench')
+    ap.add_argument('--motion-out')
     ap.add_argument('--port')
     ap.add_argument('--calibration')
     ap.add_argument('--out')
-    ap.add_argument('--profile')
     args = ap.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     executors, args.executor = args.executor, args.executor[0]
     deployments = args.deployment
     graph_executors, args.graph_executor = args.graph_executor, args.graph_executor[0]
-    if args.role == 'ik':
-        return role_ik(args)
+    if args.role == 'motion':
+        return role_motion(args)
     if args.role == 'driver':
         return role_driver(args)
     if args.role == 'graph':
         return role_graph(args)
     os.environ['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID') or str(200 + os.getpid() % 30)
     import rclpy
-    profile = force_density_profile()
-    solver = make_solver(profile)
-    poses = [solver.solve_shape(b, 0.0) for b in (0.0, 0.1)]
-    assert all(r.success for r in poses)
+    rest, poses = goal_poses()
     with tempfile.TemporaryDirectory() as tmp:
-        calibration(os.path.join(tmp, 'cal.yaml'), poses[0].actuator_rest_lengths['a0'])
+        calibration(os.path.join(tmp, 'cal.yaml'), rest)
         rclpy.init()
         try:
             drivers = [('driver', None)]
@@ -655,7 +638,7 @@ def main():
                     else:
                         per_pass.executor = ex
                     passes[label].append(run_pass(per_pass, tmp, f'{label}{rnd}', path,
-                                                  poses, profile))
+                                                  poses))
                     bar.update(1)
             bar.close()
             results = [dict(merge(passes[label]), label=label, executor=ex,
@@ -665,12 +648,12 @@ def main():
             rclpy.try_shutdown()
     load = os.getloadavg()
     graphs = 'graph' in deployments
-    print(f'# {args.baud} baud, {args.goals} goals every {args.period} s, IK profile '
-          f'{os.path.basename(profile)} ({type(solver).__name__}), deployment '
+    print(f'# {args.baud} baud, {args.goals} goals every {args.period} s, motion_node on '
+          f'the prototype, deployment '
           f'{",".join(deployments)}'
           f'{", split executor " + ",".join(executors) if "split" in deployments else ""}'
           f'{", graph executor " + ",".join(graph_executors) if graphs else ""}'
-          f'{", no ik-hop subscriber" if args.no_ik_hop else ""}; {args.rounds} rounds; '
+          f'{", no motion-hop subscriber" if args.no_motion_hop else ""}; {args.rounds} rounds; '
           f'{time.strftime("%H:%M:%S", time.gmtime())} UTC, load average '
           f'{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
     print('| measurement | n | p50 ms | p90 ms | p99 ms | max ms |')
@@ -688,17 +671,15 @@ def main():
         print(row(f'{name}: goal -> SET_TARGETS written (first differing)', r['driver']))
         print(row(f'{name}: goal -> SET_TARGETS written (matched by goal stamp)',
                   r['matched']))
-        print(row(f'{name} run: goal -> CableCommand (ik hop)', r['hop']))
-        print(row(f'{name} run: publish -> IK callback starts', r['to_ik']))
-        print(row(f'{name} run: IK callback (solve + publish)', r['in_ik']))
-        print(row(f'{name} run: IK callback start -> solve_pose returns', r['ik_solve']))
-        print(row(f'{name} run: IK solve_pose returns -> publish (CableCommand built)',
-                  r['ik_build']))
-        print(row(f'{name} run: IK publish', r['ik_publish']))
-        print(row(f'{name} run: IK publish returns -> callback returns (markers check)',
-                  r['ik_rest']))
-        print(row(f'{name}: IK callback returns -> SET_TARGETS written', r['after_ik']))
-        print(row(f'{name}: IK callback returns -> driver callback starts', r['to_drv']))
+        print(row(f'{name} run: goal -> first planned CableCommand (motion hop)', r['hop']))
+        print(row(f'{name} run: publish -> motion_node goal_pose callback starts',
+                  r['to_motion']))
+        print(row(f'{name} run: goal_pose callback -> first planned CableCommand published '
+                  '(MoveTo round trip + plan)', r['in_motion']))
+        print(row(f'{name}: first planned CableCommand published -> SET_TARGETS written',
+                  r['after_motion']))
+        print(row(f'{name}: first planned CableCommand published -> driver callback starts',
+                  r['to_drv']))
         print(row(f'{name}: driver callback starts -> SET_TARGETS written', r['in_drv']))
     for r in results:
         print(f"# {r['label']}: goals {r['goals']}, no SET_TARGETS {len(r['missing'])} "
@@ -723,7 +704,7 @@ def main():
     for what, num, den in pairs:
         for key, path in (('driver', 'goal -> SET_TARGETS (first differing)'),
                           ('matched', 'goal -> SET_TARGETS (matched)'),
-                          ('after_ik', 'IK callback returns -> SET_TARGETS')):
+                          ('after_motion', 'first planned command -> SET_TARGETS')):
             if num in by and den in by and by[num][key] and by[den][key]:
                 new, old = by[num][key], by[den][key]
                 print(f"# ratio {what}, {path}: p50 {new['p50'] / old['p50']:.2f}, "

@@ -16,10 +16,21 @@ previous one left the robot, as POSE goals with the default tolerances (1 mm, 0.
   branch" when it settles more than 1 mm from the goal's equilibrium.
 
 ``--sim N``: the first N goals also go, in order, as MoveTo POSE goals to hedra-bringup's
-graph on the simulated prototype (MuJoCo behind the serial protocol, over DDS): the result
-code (REACHED within the default tolerances), the time from sending to the result, the
-ground truth's final error to the goal and its largest distance, while moving, from the
-path the in-process planner predicts (tracking).
+graph on the simulated prototype (MuJoCo behind the serial protocol, over DDS), with
+motion_node's ``tension_tolerance`` (0.5 N), ``settle_time`` (0.6 s) and ``settle_gain``
+(2 /s) and estimate_node's
+``branch_residual`` (1 N) as given: the result code (REACHED within the default
+tolerances, 1 mm / 0.5 deg, judged by motion_node on the pose estimate and the tensions),
+the time from sending to the result, the ground truth at the result (the first
+``/hedra/sim/ee_pose`` stamped after it) against the goal, and its largest distance, while
+moving, from the path the in-process planner predicts (tracking). A goal counts as
+reached in the simulation when it is REACHED and that ground truth lies within 1 mm /
+0.5 deg (and within 5 mm / 2 deg, the demo's tolerance). ``--sim-baseline`` first sends
+the same goals to a fresh simulated robot with the profile's values (tensions not judged,
+settle time 0.3 s, no settle correction, no branch check): REACHED on the pose estimate
+alone. ``--diagnose`` prints every goal's row (message, estimate and ground-truth errors, rest
+lengths); ``--sim-wait S`` measures the ground truth and the estimate again S s after each
+result (before the next goal).
 
 Results: docs/BENCHMARKS.md. Run ``flock /tmp/bench.lock python bench/motion_bench.py``
 from the workspace root (``source scripts/env.sh``; for ``--sim`` also a ROS_DOMAIN_ID).
@@ -55,6 +66,15 @@ def draw_goals(uik, count, seed):
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(taut), size=count, replace=len(taut) < count)
     return [taut[i] for i in picks], len(rows), len(taut)
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _dist_mm(pose_msg, position):
+    p = pose_msg.pose.position
+    return float(np.linalg.norm(np.array([p.x, p.y, p.z]) - np.asarray(position))) * 1e3
 
 
 def percentile(values, q):
@@ -147,7 +167,8 @@ def run(count, seed):
     }
 
 
-def run_sim(goals, paths, count):
+def run_sim(goals, paths, count, wait_after=0.0, diagnose=False, tension_tolerance=0.0,
+            branch_residual=0.0, settle_time=0.3, settle_gain=0.0):
     """Send the first ``count`` goals as MoveTo to the simulated prototype; return rows."""
     import threading
 
@@ -157,14 +178,20 @@ def run_sim(goals, paths, count):
     from hedra_msgs.action import MoveTo
     from rclpy.action import ActionClient
     from rclpy.node import Node
+    from sensor_msgs.msg import JointState
 
     class Client(Node):
         def __init__(self, context):
             super().__init__('motion_bench_client', context=context)
             self.move = ActionClient(self, MoveTo, '/hedra/move_to')
-            self.truth = []
+            self.truth, self.estimates, self.joints = [], [], []
             self.create_subscription(PoseStamped, '/hedra/sim/ee_pose',
                                      lambda m: self.truth.append((time.monotonic(), m)), 50)
+            self.create_subscription(PoseStamped, '/hedra/ee_pose_estimate',
+                                     lambda m: self.estimates.append((time.monotonic(), m)),
+                                     50)
+            self.create_subscription(JointState, '/hedra/joint_states',
+                                     lambda m: self.joints.append((time.monotonic(), m)), 50)
 
     def wait(future, timeout):
         done = threading.Event()
@@ -180,7 +207,11 @@ def run_sim(goals, paths, count):
         return holder['c']
     loaded = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
     graph = HedraGraph('prototype', 'sim', enable=True, extra_nodes=[make_client],
-                       overrides={'driver_node': loaded})
+                       overrides={'driver_node': loaded,
+                                  'motion_node': {'tension_tolerance': tension_tolerance,
+                                                  'settle_time': settle_time,
+                                                  'settle_gain': settle_gain},
+                                  'estimate_node': {'branch_residual': branch_residual}})
     graph.start()
     rows = []
     try:
@@ -204,14 +235,40 @@ def run_sim(goals, paths, count):
             handle = wait(c.move.send_goal_async(goal), 60.0)
             result = wait(handle.get_result_async(), 300.0).result
             elapsed = time.monotonic() - t0
-            moving = [m for t, m in list(c.truth) if t >= t0]
-            final = moving[-1].pose.position if moving else None
+            # the ground truth at the result: the first pose the simulation stamped after it
+            done_at = c.get_clock().now().nanoseconds * 1e-9
+            deadline = time.monotonic() + 10.0
+            while not any(_stamp(m) >= done_at for _, m in list(c.truth)) and \
+                    time.monotonic() < deadline:
+                time.sleep(0.02)
+            moving = [m for t, m in list(c.truth) if t >= t0 and _stamp(m) < done_at]
+            at_result = [m for _, m in list(c.truth) if _stamp(m) >= done_at][:1]
+            final = at_result[0].pose.position if at_result else None
             row = {'goal': k + 1, 'code': codes.get(result.code, str(result.code)),
-                   'message': result.message[:160], 'time_s': elapsed,
+                   'message': result.message[:300], 'time_s': elapsed,
                    'estimate_error_mm': result.position_error * 1e3}
+            t_end = time.monotonic()
+            time.sleep(wait_after)
+            later = [m for t, m in list(c.truth) if t >= t_end]
+            est = [m for t, m in list(c.estimates) if t >= t_end]
+            if later:
+                row['truth_error_later_mm'] = _dist_mm(later[-1], point.ee_position)
+            if est:
+                row['estimate_error_later_mm'] = _dist_mm(est[-1], point.ee_position)
+            if est and later:
+                q = later[-1].pose.position
+                row['estimate_vs_truth_mm'] = _dist_mm(est[-1], (q.x, q.y, q.z))
+            if c.joints:
+                js = c.joints[-1][1]
+                values = dict(zip(js.name, js.position))
+                row['rest_lengths_mm'] = [values[a] * 1e3 for a in ('a0', 'a1', 'a2')]
+                row['goal_rest_lengths_mm'] = (point.actuator_rest_lengths * 1e3).tolist()
             if final is not None:
                 truth = np.array([final.x, final.y, final.z])
                 row['truth_error_mm'] = float(np.linalg.norm(truth - point.ee_position)) * 1e3
+                q = at_result[0].pose.orientation
+                row['truth_angle_deg'] = math.degrees(quat_angle_between(
+                    (q.x, q.y, q.z, q.w), point.ee_quat))
             if paths[k] is not None and moving:
                 row['tracking_mm'] = max(path_deviation(paths[k], (m.pose.position.x,
                                                                    m.pose.position.y,
@@ -220,6 +277,10 @@ def run_sim(goals, paths, count):
             rows.append(row)
             bar.set_postfix_str(f'{row["code"]} in {elapsed:.1f} s, truth '
                                 f'{row.get("truth_error_mm", float("nan")):.2f} mm off')
+            if diagnose:
+                bar.write(f'goal {k + 1}: ' + json.dumps(
+                    {k: v for k, v in row.items() if k != 'goal'}, default=float),
+                    file=sys.stderr)
     finally:
         graph.stop()
     return rows
@@ -231,41 +292,84 @@ def main(argv=None):
     parser.add_argument('--goals', type=int, default=50)
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--json', help='write the results (every goal) to this file')
+    parser.add_argument('--sim-wait', type=float, default=0.0, metavar='S',
+                        help='after each MoveTo result wait S s and measure the ground truth '
+                        'and the estimate again')
+    parser.add_argument('--diagnose', action='store_true',
+                        help='print every MoveTo goal\'s row (result message, estimate, '
+                        'ground truth, rest lengths)')
+    parser.add_argument('--tension-tolerance', type=float, default=0.5, metavar='N',
+                        help='motion_node tension_tolerance for the --sim goals (0: REACHED '
+                        'judged on the pose estimate alone)')
+    parser.add_argument('--settle-time', type=float, default=0.6, metavar='S',
+                        help='motion_node settle_time for the --sim goals (the profile: 0.3)')
+    parser.add_argument('--settle-gain', type=float, default=2.0, metavar='G',
+                        help='motion_node settle_gain for the --sim goals, 1/s (the profile: 0)')
+    parser.add_argument('--branch-residual', type=float, default=1.0, metavar='N',
+                        help='estimate_node branch_residual for the --sim goals (0: off)')
+    parser.add_argument('--sim-baseline', action='store_true',
+                        help='first send the --sim goals with the profile\'s values '
+                        '(tensions not judged, settle time 0.3 s, no settle correction, no '
+                        'branch check) to a new '
+                        'simulated robot, as the baseline')
     parser.add_argument('--sim', type=int, default=0, metavar='N',
                         help='also send the first N goals as MoveTo to the simulated prototype')
     args = parser.parse_args(argv)
     res = run(args.goals, args.seed)
     if args.sim:
-        sim = run_sim(res.pop('_goals'), res.pop('_paths'), args.sim)
-        done = [r for r in sim if r['code'] == 'REACHED']
-        res['sim'] = {
-            'goals': len(sim), 'codes': {c: sum(r['code'] == c for r in sim)
-                                         for c in sorted({r['code'] for r in sim})},
-            'fraction_reached': len(done) / max(1, len(sim)),
-            'time_s_p50': percentile([r['time_s'] for r in done], 50),
-            'time_s_max': max([r['time_s'] for r in done] or [float('nan')]),
-            'truth_error_mm_p50': percentile([r['truth_error_mm'] for r in done
-                                              if 'truth_error_mm' in r], 50),
-            'truth_error_mm_max': max([r['truth_error_mm'] for r in done
-                                       if 'truth_error_mm' in r] or [float('nan')]),
-            'tracking_mm_p50': percentile([r['tracking_mm'] for r in done
-                                           if 'tracking_mm' in r], 50),
-            'tracking_mm_max': max([r['tracking_mm'] for r in done if 'tracking_mm' in r]
-                                   or [float('nan')]),
-            'rows': sim}
+        goals, paths = res.pop('_goals'), res.pop('_paths')
+        if args.sim_baseline:
+            res['sim_baseline'] = sim_summary(run_sim(goals, paths, args.sim, args.sim_wait,
+                                                      args.diagnose))
+        res['sim'] = sim_summary(run_sim(goals, paths, args.sim, args.sim_wait, args.diagnose,
+                                         args.tension_tolerance, args.branch_residual,
+                                         args.settle_time, args.settle_gain))
+        res['sim']['settle_time_s'] = args.settle_time
+        res['sim']['settle_gain'] = args.settle_gain
+        res['sim']['tension_tolerance_n'] = args.tension_tolerance
+        res['sim']['branch_residual_n'] = args.branch_residual
     res.pop('_goals', None)
     res.pop('_paths', None)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as stream:
             json.dump(res, stream, indent=1, default=float)
     summary = {k: v for k, v in res.items() if k != 'rows'}
-    if 'sim' in summary:
-        summary['sim'] = {k: v for k, v in summary['sim'].items() if k != 'rows'}
+    for key in ('sim', 'sim_baseline'):
+        if key in summary:
+            summary[key] = {k: v for k, v in summary[key].items() if k != 'rows'}
     print(json.dumps(summary, indent=1, default=float))
     refused = [r for r in res['rows'] if r['code'] != 'OK']
     for r in refused:
         print(f'goal {r["goal"]}: {r["code"]} tilt {r["tilt_deg"]:.1f} deg: {r["message"]}')
     return 0
+
+
+def sim_summary(sim):
+    """Return the summary of :func:`run_sim`'s rows (the rows included)."""
+    done = [r for r in sim if r['code'] == 'REACHED']
+
+    def within(r, mm, deg):
+        return r.get('truth_error_mm', math.inf) <= mm and \
+            r.get('truth_angle_deg', math.inf) <= deg
+    return {
+        'reached_truth_within_goal_tolerance': sum(within(r, 1.0, 0.5) for r in done),
+        'reached_truth_within_5mm_2deg': sum(within(r, 5.0, 2.0) for r in done),
+        'fraction_reached_truth_within_5mm_2deg':
+            sum(within(r, 5.0, 2.0) for r in done) / max(1, len(sim)),
+        'goals': len(sim), 'codes': {c: sum(r['code'] == c for r in sim)
+                                     for c in sorted({r['code'] for r in sim})},
+        'fraction_reached': len(done) / max(1, len(sim)),
+        'time_s_p50': percentile([r['time_s'] for r in done], 50),
+        'time_s_max': max([r['time_s'] for r in done] or [float('nan')]),
+        'truth_error_mm_p50': percentile([r['truth_error_mm'] for r in done
+                                          if 'truth_error_mm' in r], 50),
+        'truth_error_mm_max': max([r['truth_error_mm'] for r in done
+                                   if 'truth_error_mm' in r] or [float('nan')]),
+        'tracking_mm_p50': percentile([r['tracking_mm'] for r in done
+                                       if 'tracking_mm' in r], 50),
+        'tracking_mm_max': max([r['tracking_mm'] for r in done if 'tracking_mm' in r]
+                               or [float('nan')]),
+        'rows': sim}
 
 
 if __name__ == '__main__':
