@@ -118,15 +118,39 @@ class PoseEstimator:
         self._last_l0 = np.asarray(actuator_rest_lengths, dtype=float).copy()
 
     def _step(self, eq, l0_from, l0_to):
-        """Return (equilibrium at l0_to warm from eq, jumped) for one continuation step."""
+        """
+        Return (equilibrium at l0_to warm from eq, jumped) for one continuation step.
+
+        Warm-started to first order; where the robot is soft that prediction can overshoot
+        into another equilibrium's basin, so a step that misses it is solved again from
+        ``eq`` itself, and a result that lands within ``branch_tol`` of ``eq``'s
+        end-effector (plus the predicted motion) is no jump.
+        """
         fs = self.uik.fs
         dxi = fs.rest_length_jacobian(eq)
         change = l0_to - l0_from
         step = dxi @ change
-        new = fs.solve_vectors(self.uik.passive_l0, l0_to, fs.displace(eq, step))
         predicted = (eq.ee_jacobian(self.model.h) @ step)[:3]
-        miss = float(np.linalg.norm(new.ee_position - eq.ee_position - predicted))
-        return new, miss > 0.5 * float(np.linalg.norm(predicted)) + self.branch_tol
+        limit = 0.5 * float(np.linalg.norm(predicted)) + self.branch_tol
+        try:
+            new = fs.solve_vectors(self.uik.passive_l0, l0_to, fs.displace(eq, step))
+        except ForwardStaticsError:
+            new = None
+        if new is not None and \
+                float(np.linalg.norm(new.ee_position - eq.ee_position - predicted)) <= limit:
+            return new, False
+        try:
+            plain = fs.solve_vectors(self.uik.passive_l0, l0_to, eq)
+        except ForwardStaticsError:
+            plain = None
+        if plain is not None and float(np.linalg.norm(plain.ee_position - eq.ee_position)) \
+                <= float(np.linalg.norm(predicted)) + self.branch_tol:
+            return plain, False
+        if new is None:
+            if plain is None:
+                raise ForwardStaticsError('DIVERGED', 'no equilibrium from the last estimate')
+            return plain, True
+        return new, True
 
     def _follow(self, eq, l0_from, l0_to):
         """Move an equilibrium from l0_from to l0_to in checked steps (see the module)."""
