@@ -31,7 +31,7 @@ import time
 
 from hedra_gripper import behaviour as bh
 from hedra_gripper.behaviour import BehaviourConfig, GraspBehaviour, Measurement
-from hedra_gripper.kinematics import GripperModel, load_profile
+from hedra_gripper.kinematics import GripperModel, load_geometry
 from hedra_gripper.plant import GRAVITY, GripperPlant, make_object
 
 SUCCESS = """\
@@ -113,13 +113,13 @@ class Board:
 class Trial:
     """One grasp-and-release trial."""
 
-    def __init__(self, profile, model, name, diameter, offset, height, max_effort=15.0):
+    def __init__(self, geometry, model, name, diameter, offset, height, max_effort=15.0):
         """Place the object (diameter m, lateral offset m, centre height above the palm m)."""
         self.max_effort = max_effort
         self.model = model
         self.obj = make_object(name, diameter=diameter, offset=offset)
         self.height = height
-        self.plant = GripperPlant(profile, self.obj, model=model)
+        self.plant = GripperPlant(geometry, self.obj, model=model)
         self.board = Board(self.plant)
         cfg = BehaviourConfig(open_aperture=model.open_aperture,
                               closed_aperture=model.closed_aperture)
@@ -133,8 +133,8 @@ class Trial:
     def fingertip_height(self, aperture):
         """Height of a fingertip above the palm at an aperture, m."""
         pull = self.model.pull(self.model.clamp_aperture(aperture))
-        return self.model.geometry.finger_length * math.cos(
-            self.model.geometry.finger_angle(pull))
+        return self.model.aperture_model.finger_length * math.cos(
+            self.model.aperture_model.finger_angle(pull))
 
     def _measure(self):
         counts, amps, _ = self.reading
@@ -201,7 +201,8 @@ class Trial:
         return True, ''
 
 
-def run_object(profile, model, name, trials, sigma_xy, sigma_z, rng, max_effort=15.0):
+def run_object(geometry, model, name, trials, sigma_xy, sigma_z, rng, max_effort=15.0,
+               bar=None):
     """Run the trials of one object; return (successes, reasons, board kind)."""
     successes, reasons, kind = 0, {}, ''
     for _ in range(trials):
@@ -209,7 +210,7 @@ def run_object(profile, model, name, trials, sigma_xy, sigma_z, rng, max_effort=
         offset = (rng.gauss(0.0, sigma_xy), rng.gauss(0.0, sigma_xy))
         radius = 0.5 * diameter
         # The arm aims the centre midway between the palm (height R) and the fingertips.
-        trial = Trial(profile, model, name, diameter, offset, 0.0, max_effort)
+        trial = Trial(geometry, model, name, diameter, offset, 0.0, max_effort)
         aim = 0.5 * (radius + trial.fingertip_height(radius))
         trial.height = aim + rng.gauss(0.0, sigma_z)
         ok, why = trial.run()
@@ -217,6 +218,8 @@ def run_object(profile, model, name, trials, sigma_xy, sigma_z, rng, max_effort=
         successes += ok
         if not ok:
             reasons[why] = reasons.get(why, 0) + 1
+        if bar is not None:
+            bar.update(1)
     return successes, reasons, kind
 
 
@@ -234,9 +237,13 @@ def main(argv=None):
     ap.add_argument('--sweep', action='store_true',
                     help='also run placement errors of 0, 2.5, 5, 10 and 15 mm')
     args = ap.parse_args(argv)
-    profile = load_profile()
-    model = GripperModel(profile)
+    geometry = load_geometry()
+    model = GripperModel(geometry)
     started = time.monotonic()
+    from tqdm import tqdm  # progress on stderr, one step per trial; the report is stdout
+    sigmas = (0.0, 0.0025, 0.005, 0.010, 0.015) if args.sweep else ()
+    bar = tqdm(total=2 * args.trials * (1 + len(sigmas)), desc='gripper_bench', unit='trial',
+               file=sys.stderr)
     print(f'gripper_bench: {args.trials} trials per object, seed {args.seed}, placement '
           f'sigma {args.sigma_xy * 1e3:.1f} mm lateral (per axis), '
           f'{args.sigma_z * 1e3:.1f} mm vertical\n')
@@ -246,25 +253,26 @@ def main(argv=None):
     kind = ''
     for name in ('ball', 'toy'):
         rng = random.Random(f'{args.seed}-{name}')
-        ok, reasons, kind = run_object(profile, model, name, args.trials, args.sigma_xy,
-                                       args.sigma_z, rng, args.max_effort)
+        ok, reasons, kind = run_object(geometry, model, name, args.trials, args.sigma_xy,
+                                       args.sigma_z, rng, args.max_effort, bar)
         lo, hi = SIZES[name]
         paper = PAPER[name]
         why = '; '.join(f'{n} x {r}' for r, n in sorted(reasons.items())) or '-'
         print(f'| {name} ({paper[2]}) | {lo * 1e3:.0f}-{hi * 1e3:.0f} mm | '
               f'{ok}/{args.trials} | {paper[0]}/{paper[1]} | {why} |')
-    if args.sweep:
+    if sigmas:
         print('\nplacement error sweep (same seed; sigma lateral per axis = vertical):\n')
         print('| sigma | ball | toy |')
         print('|---|---|---|')
-        for sigma in (0.0, 0.0025, 0.005, 0.010, 0.015):
+        for sigma in sigmas:
             row = []
             for name in ('ball', 'toy'):
                 rng = random.Random(f'{args.seed}-{name}')
-                ok, _, _ = run_object(profile, model, name, args.trials, sigma, sigma, rng,
-                                      args.max_effort)
+                ok, _, _ = run_object(geometry, model, name, args.trials, sigma, sigma, rng,
+                                      args.max_effort, bar)
                 row.append(f'{ok}/{args.trials}')
             print(f'| {sigma * 1e3:.1f} mm | {row[0]} | {row[1]} |')
+    bar.close()
     print(f'\nboard: {kind}; {time.monotonic() - started:.1f} s wall')
     return 0
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>hedra_bringup</name>
   <version>0.1.0</version>
-  <description>Launch files, parameter profiles, one-process runner and demo of the HEDRA arm.</description>
+  <description>Launch files, bringup configs, one-process runner and demo of the HEDRA arm.</description>
   <maintainer email="hedra-dev@example.com">HEDRA developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer='HEDRA developers',
     maintainer_email='hedra-dev@example.com',
-    description='HEDRA bringup: launch files, parameter profiles, one-process runner, demo.',
+    description='HEDRA bringup: launch files, bringup configs, one-process runner, demo.',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

@@ -1,12 +1,12 @@
-# HEDRA bringup profile "paper_sim": the paper's NTRT simulation model, every cable its own
+# HEDRA bringup config "paper_sim": the paper's NTRT simulation model, every cable its own
 # actuator (45 motors), run against the simulated robot (hedra-bringup --hardware sim) or the
 # mock board (--hardware mock, 46 motors).  ROS 2 parameters-file format: one section per
 # node, every parameter the node declares.  SI units (m, kg, N, N/m, rad, s, A, Hz).
 # Sources: "spec" = docs/model.md (its table of robot models), "paper" = the HEDRA paper,
 # "ik"/"driver"/"gripper"/"sim" = the default of that package's code (kept here so that
-# the whole system is read in one place), "bringup" = chosen for this profile, said why.
+# the whole system is read in one place), "bringup" = chosen for this config, said why.
 # Loaded by hedra-bringup (hedra_bringup/bringup.py) and launch/hedra.launch.py; a test
-# (test/test_profiles.py) checks that every key below is declared by its node.
+# (test/test_configs.py) checks that every key below is declared by its node.
 
 ik_node:
   ros__parameters:
@@ -84,7 +84,7 @@ driver_node:
 
 gripper_node:
   ros__parameters:
-    profile_path: ''            # gripper YAML; '' = share/hedra_gripper/config/gripper.yaml
+    geometry_file: ''           # gripper geometry; '' = share/hedra_gripper/config/gripper.yaml
     actuator_name: gripper      # the gripper's actuator in the calibration (motor 45 here)
     command_kind: rest_length   # ActuatorCommand kind: rest_length (m) or counts
     open_position: 0.10         # m, gripper cable rest length fully open (calibration: 0.10)

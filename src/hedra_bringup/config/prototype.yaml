@@ -1,4 +1,4 @@
-# HEDRA bringup profile "prototype": the paper's physical robot (70 mm tetrahedra, three
+# HEDRA bringup config "prototype": the paper's physical robot (70 mm tetrahedra, three
 # clustered helical actuators a0 a1 a2, passive saddle and v1/v3/v5 rim cables, the
 # three-jaw gripper on motor 3), on the real board (hedra-bringup --hardware real) or the
 # mock board (--hardware mock, 4 motors).  ROS 2 parameters-file format: one section per
@@ -8,7 +8,7 @@
 # The built-in hedra_ik profile "prototype" selects the underactuated (forward-statics) IK:
 # only a0 a1 a2 move, the passive cables keep their as-built rest lengths, and a pose goal
 # three cables cannot reach (e.g. an independent twist) is UNREACHABLE and moves nothing.
-# Loaded by hedra-bringup and launch/hedra.launch.py; test/test_profiles.py checks the keys.
+# Loaded by hedra-bringup and launch/hedra.launch.py; test/test_configs.py checks the keys.
 
 ik_node:
   ros__parameters:
@@ -75,7 +75,7 @@ driver_node:
 
 gripper_node:
   ros__parameters:
-    profile_path: ''            # gripper YAML; '' = share/hedra_gripper/config/gripper.yaml
+    geometry_file: ''           # gripper geometry; '' = share/hedra_gripper/config/gripper.yaml
     actuator_name: gripper      # the gripper's actuator in the calibration (motor 3)
     command_kind: rest_length   # ActuatorCommand kind: rest_length (m) or counts
     open_position: 0.10         # m, gripper cable rest length fully open (calibration: 0.10)

@@ -1,5 +1,5 @@
 # HEDRA prototype drive train (the real robot), read by driver_node (calibration_file) when
-# bringup runs the prototype profile.  Format hedra.calibration/1 of hedra_driver
+# bringup runs the prototype config.  Format hedra.calibration/1 of hedra_driver
 # (hedra_driver/mapping.py; every field is explained in src/hedra_driver/config/
 # calibration.yaml):
 #   counts = zero_offset + direction * (rest_length_at_zero - L0) * counts_per_metre

@@ -1,1 +1,1 @@
-"""HEDRA bringup: launch files, parameter profiles, one-process runner, demo."""
+"""HEDRA bringup: launch files, bringup configs, one-process runner, demo."""

@@ -1,11 +1,15 @@
 """
-``hedra-bringup``: the whole HEDRA graph in one process, from a bringup profile.
+``hedra-bringup``: the whole HEDRA graph in one process, from a bringup config.
 
-    hedra-bringup --hardware sim  --profile paper_sim --enable   # MuJoCo robot
-    hedra-bringup --hardware mock --profile prototype            # hedra-mock-board
-    hedra-bringup --hardware real --profile prototype --port /dev/ttyACM0 --home --enable
-    hedra-bringup --hardware mock --profile prototype --executor handover
-    hedra-bringup --hardware mock --profile prototype --record run.mcap
+    hedra-bringup --hardware sim  --config paper_sim --enable   # MuJoCo robot
+    hedra-bringup --hardware mock --config prototype            # hedra-mock-board
+    hedra-bringup --hardware real --config prototype --port /dev/ttyACM0 --home --enable
+    hedra-bringup --hardware mock --config prototype --executor handover
+    hedra-bringup --hardware mock --config prototype --record run.mcap
+
+A config is a ROS 2 parameters file with a section per node: ``paper_sim`` and ``prototype``
+are built in (``config/<name>.yaml`` of this package), or give a YAML path.  The robot model
+the nodes run is its ik_node ``profile`` (a hedra_ik profile).
 
 Starts ik_node, driver_node (configured and activated) and gripper_node in one process
 (:class:`hedra_bringup.graph.HedraGraph`): by default (``--executor events``; ``single``
@@ -16,7 +20,7 @@ multi-threaded executor that waits until a worker has taken each callback (see
 that one, ``--executor multi`` every node on rclpy's MultiThreadedExecutor (its hand-out loop
 can keep a core busy and starve the driver: see the graph module).
 ``--set NODE.PARAMETER=VALUE`` (repeatable; the value is read as YAML: ``2.0``, ``true``, a
-string) overrides one parameter of the profile, e.g.
+string) overrides one parameter of the config, e.g.
 ``--set ik_node.profile=src/hedra_ik/config/prototype_force_density.yaml`` for the
 force-density IK on the prototype.  Starts the mock or simulated board as a child process
 when asked.  Runs until SIGINT (Ctrl-C) or SIGTERM, then disables the motors, closes the
@@ -24,7 +28,7 @@ port, and stops and reaps the board.
 
 Exit codes: 0 after a clean stop on a signal; 1 when the graph fails to start (no board,
 handshake failed, enable refused) or the board process dies while running; 2 for a bad
-command line or an invalid profile.
+command line or an invalid config.
 """
 
 import argparse
@@ -32,7 +36,7 @@ import signal
 import sys
 import threading
 
-from hedra_bringup.config import EXECUTORS, HARDWARE, NODES, ProfileError
+from hedra_bringup.config import ConfigError, EXECUTORS, HARDWARE, NODES
 from hedra_common.safe_yaml import InputError, load_yaml_text
 from hedra_common.text import help_text
 
@@ -42,13 +46,16 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 def build_parser():
     """Return the command line of ``hedra-bringup``."""
     ap = argparse.ArgumentParser(prog='hedra-bringup', description=help_text(__doc__))
-    ap.add_argument('--profile', default='paper_sim',
-                    help='bringup profile: paper_sim, prototype or a parameters YAML path')
+    ap.add_argument('--config', default='paper_sim',
+                    help='bringup config: paper_sim (default), prototype or a parameters '
+                         'YAML path')
+    # The flag's old name: refused in one line that names the new one (see main).
+    ap.add_argument('--profile', dest='old_config_flag', default=None, help=argparse.SUPPRESS)
     ap.add_argument('--hardware', default='sim', choices=HARDWARE,
                     help='real: the board on --port; mock: hedra-mock-board; sim: the '
                          'MuJoCo robot (default)')
     ap.add_argument('--port', default=None, help='serial device (real hardware)')
-    ap.add_argument('--baud', type=int, default=None, help='override the profile baud rate')
+    ap.add_argument('--baud', type=int, default=None, help='override the config\'s baud rate')
     ap.add_argument('--home', action='store_true',
                     help='zero the encoders (driver ~/home) once the driver is active: the '
                          'robot must stand in its reference (upright) configuration')
@@ -67,7 +74,7 @@ def build_parser():
                          'MultiThreadedExecutor')
     ap.add_argument('--set', action='append', default=[], type=override,
                     metavar='NODE.PARAMETER=VALUE',
-                    help='override one profile parameter (repeatable), e.g. '
+                    help='override one parameter of the config (repeatable), e.g. '
                          'driver_node.cycle_rate=200.0; VALUE is read as YAML')
     return ap
 
@@ -109,6 +116,10 @@ def close_recordings(recorders):
 def main(argv=None):
     """Run the graph until SIGINT/SIGTERM; return the exit code."""
     args = build_parser().parse_args(argv)
+    if args.old_config_flag is not None:
+        print(f'hedra-bringup: --profile is now --config (the bringup config: paper_sim, '
+              f'prototype or a YAML path): --config {args.old_config_flag}', file=sys.stderr)
+        return EXIT_USAGE
     stop = threading.Event()
     signals = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -117,11 +128,11 @@ def main(argv=None):
         from hedra_bringup.graph import GraphError, HedraGraph
         recorders = []
         try:
-            graph = HedraGraph(args.profile, args.hardware, port=args.port, baud=args.baud,
+            graph = HedraGraph(args.config, args.hardware, port=args.port, baud=args.baud,
                                enable=False, log_dir=args.log_dir, executor=args.executor,
                                overrides=overrides_of(args.set))
-        except ProfileError as exc:
-            print(f'hedra-bringup: invalid profile: {exc}', file=sys.stderr)
+        except ConfigError as exc:
+            print(f'hedra-bringup: invalid config: {exc}', file=sys.stderr)
             return EXIT_USAGE
         try:
             if args.record:
@@ -140,7 +151,8 @@ def main(argv=None):
             graph.stop()
             close_recordings(recorders)
             return EXIT_FAILURE
-        print(f'hedra-bringup: running profile {graph.profile_name} on {args.hardware} '
+        print(f'hedra-bringup: running config {args.config} (robot {graph.profile_name}) on '
+              f'{args.hardware} '
               f'board {graph.port} (motors {"enabled" if args.enable else "disabled"}, '
               f'executor {args.executor}); Ctrl-C stops', flush=True)
         code = EXIT_OK

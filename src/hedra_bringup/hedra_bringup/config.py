@@ -1,7 +1,7 @@
 """
-Bringup profiles: where they live and how they are read (plain Python, no rclpy).
+Bringup configs: where they live and how they are read (plain Python, no rclpy).
 
-A profile is a ROS 2 parameters file (``config/<name>.yaml``) with one section per node
+A config is a ROS 2 parameters file (``config/<name>.yaml``) with one section per node
 (``ik_node``, ``driver_node``, ``gripper_node``, ``estimate_node``, ``motion_node``).  Installed to
 ``share/hedra_bringup/config``; when the package is not installed (tests from the source
 tree) the source ``config/`` is used.  A bare file name given as the driver's
@@ -14,13 +14,13 @@ from hedra_common import fields
 from hedra_common.safe_yaml import InputError, read_yaml
 
 NODES = ('ik_node', 'driver_node', 'gripper_node', 'estimate_node', 'motion_node')
-PROFILES = ('paper_sim', 'prototype')
+CONFIGS = ('paper_sim', 'prototype')  # built in: config/<name>.yaml
 HARDWARE = ('real', 'mock', 'sim')
 EXECUTORS = ('multi', 'handover', 'events', 'single')  # HedraGraph's choices (graph.py)
 
 
-class ProfileError(InputError):
-    """A bringup profile that cannot be used; the message names the file and the field."""
+class ConfigError(InputError):
+    """A bringup config that cannot be used; the message names the file and the field."""
 
     def __init__(self, field, reason=None, source=''):
         """Take ``(field, reason[, source])``, or one whole message as the older callers do."""
@@ -61,19 +61,19 @@ def resolve(name, directory=None):
     return os.path.join(directory or config_dir(), name)
 
 
-def profile_path(profile):
+def config_path(config):
     """
-    Return the parameters file of a profile name (``paper_sim``) or a YAML path.
+    Return the parameters file of a config name (``paper_sim``) or a YAML path.
 
-    :raises ProfileError: when no such file exists
+    :raises ConfigError: when no such file exists
     """
-    if profile.endswith(('.yaml', '.yml')) or os.sep in profile:
-        path = os.path.abspath(profile)
+    if config.endswith(('.yaml', '.yml')) or os.sep in config:
+        path = os.path.abspath(config)
     else:
-        path = os.path.join(config_dir(), profile + '.yaml')
+        path = os.path.join(config_dir(), config + '.yaml')
     if not os.path.isfile(path):
-        raise ProfileError(f'profile {profile!r}: no file {path} (built in: '
-                           f'{", ".join(PROFILES)}, or a YAML path)')
+        raise ConfigError(f'config {config!r}: no file {path} (built in: '
+                          f'{", ".join(CONFIGS)}, or a YAML path)')
     return path
 
 
@@ -91,7 +91,7 @@ def load_parameters(path):
     """
     Read a parameters file into ``{node: {parameter: value}}`` (nested keys dotted).
 
-    :raises ProfileError: when the file is not ``node: {ros__parameters: {...}}`` for every
+    :raises ConfigError: when the file is not ``node: {ros__parameters: {...}}`` for every
         node of :data:`NODES`
     """
     try:
@@ -105,19 +105,19 @@ def load_parameters(path):
             out[node] = _flatten('', fields.mapping(
                 section.get('ros__parameters'), f'{node}.ros__parameters'), {})
     except InputError as exc:
-        raise exc.located(path, ProfileError) from None
+        raise exc.located(path, ConfigError) from None
     missing = [n for n in NODES if n not in out]
     if missing:
-        raise ProfileError(f'{path}: no section for {", ".join(missing)}')
+        raise ConfigError(f'{path}: no section for {", ".join(missing)}')
     return out
 
 
 def driver_calibration(parameters, directory=None):
-    """Return the absolute calibration path named by a profile's driver section."""
+    """Return the absolute calibration path named by a config's driver section."""
     name = parameters['driver_node'].get('calibration_file', '')
     if not name:
-        raise ProfileError('driver_node.calibration_file: empty (name the drive train)')
+        raise ConfigError('driver_node.calibration_file: empty (name the drive train)')
     path = resolve(name, directory)
     if not os.path.isfile(path):
-        raise ProfileError(f'driver_node.calibration_file: no file {path}')
+        raise ConfigError(f'driver_node.calibration_file: no file {path}')
     return path

@@ -13,7 +13,7 @@ whose twist follows the three cables; the full rotation on paper_sim), held for 
 The grasp must end stalled on the ball with the jaws at most 8 mm into its 30 mm radius,
 the release must reach its open goal with the jaws clear of the ball.
 
-Profile ``prototype`` (default): the physical HEDRA, three motors winding the clustered
+Robot profile ``prototype`` (default): the physical HEDRA, three motors winding the clustered
 cables a0 a1 a2, every other cable passive.  Its goals are poses the robot can hold: the
 forward-statics equilibrium of rest lengths changed from the upright reference (computed
 here, along the robot's branch from upright), sent in mode POSITION_TILT, each mode from the
@@ -28,9 +28,10 @@ upright pose (a MoveTo home first, judged too):
   (hedra_gripper's plant: motor, spool, linkage, spring, ball; not part of the MuJoCo
   model) until it stalls on it, then opens.
 
-Profile ``paper_sim`` (``--profile paper_sim``): the paper's NTRT model, every one of its 45
-cables an actuator; shape goals in mode POSE: a bend toward one base vertex, between two,
-an axial contraction, an axial twist, bends around the circle, the grasp and release.
+Robot profile ``paper_sim`` (``--profile paper_sim``): the paper's NTRT model, every one of
+its 45 cables an actuator; shape goals in mode POSE: a bend toward one base vertex, between
+two, an axial contraction, an axial twist, bends around the circle, the grasp and release.
+Either robot runs on the bringup config of its name (``config/<profile>.yaml``).
 
 Output: one line per phase (goal, achieved pose, error, MoveTo's outcome and time, the
 actuators wound in most, max tension) and, in ``out/``, a PNG of every phase's
@@ -63,7 +64,7 @@ from rclpy.action import ActionClient
 from rclpy.node import Node
 
 from hedra_bringup import plots
-from hedra_bringup.config import ProfileError
+from hedra_bringup.config import ConfigError
 from hedra_bringup.recorder import Recorder
 
 TOL_M = 5e-3
@@ -74,7 +75,7 @@ BALL_RADIUS = 0.030  # m, hedra_gripper's 'ball' preset (60 mm)
 # process must not read as a lost link (seen: 667 ms without a reply at a load average of 13).
 LOADED_MACHINE = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
 # motion_node's silence bounds likewise (0.5 s without joint states, 1 s without an estimate
-# in the profiles): a MoveTo home aborted on 0.53 s without joint states on that machine.
+# in the bringup configs): a MoveTo home aborted on 0.53 s without joint states on that machine.
 LOADED_MACHINE_MOTION = {'state_timeout': 2.0, 'estimate_timeout': 2.0}
 
 
@@ -518,8 +519,9 @@ def build_parser():
     ap.add_argument('--short', action='store_true',
                     help='shorter run for CI: shorter holds (paper_sim: 4 circle goals)')
     ap.add_argument('--profile', default='prototype', choices=('prototype', 'paper_sim'),
-                    help='prototype (default): the three-motor robot; paper_sim: the paper\'s '
-                         'simulation model, every cable actuated')
+                    help='the robot: prototype (default), the three-motor robot; paper_sim, '
+                         'the paper\'s simulation model, every cable actuated (each runs '
+                         'on the bringup config of the same name)')
     return ap
 
 
@@ -560,7 +562,7 @@ def main(argv=None):
         from hedra_bringup.recording import RecordingThread
         holder['bag'] = RecordingThread(bag_path)
         graph.start()
-    except (ProfileError, GraphError, RuntimeError, OSError) as exc:
+    except (ConfigError, GraphError, RuntimeError, OSError) as exc:
         if 'bag' in holder:
             holder['bag'].close()
         print(f'hedra-demo: could not start the graph: {exc}', file=sys.stderr)

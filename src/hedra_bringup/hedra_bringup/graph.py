@@ -1,9 +1,9 @@
 """
 The HEDRA graph in one process: ik_node, driver_node, gripper_node, estimate_node, motion_node.
 
-:class:`HedraGraph` reads a bringup profile (``config/<profile>.yaml``), starts the mock or
+:class:`HedraGraph` reads a bringup config (``config/<name>.yaml``), starts the mock or
 simulated board as a child process when asked (:mod:`hedra_bringup.boards`), creates the
-three nodes in its own rclpy context with the profile as their ``--params-file`` (port,
+nodes in its own rclpy context with the config as their ``--params-file`` (port,
 baud and calibration overridden; ``overrides`` set any other parameter), spins them in
 background threads, drives the driver's lifecycle (configure: open the port and handshake;
 activate) and enables the motors through ``/driver_node/enable`` when asked.
@@ -37,7 +37,7 @@ from hedra_common.safe_yaml import InputError
 from hedra_driver.driver_node import DriverNode
 from hedra_driver.mapping import load_calibration
 from hedra_gripper.gripper_node import GripperNode
-from hedra_gripper.kinematics import load_profile as load_gripper_profile
+from hedra_gripper.kinematics import load_geometry as load_gripper_geometry
 from hedra_ik.estimate_node import EstimateNode
 from hedra_ik.ik_node import IKNode
 from hedra_ik.motion_node import MotionNode
@@ -51,8 +51,8 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import SetBool, Trigger
 
 from hedra_bringup.boards import BoardProcess
-from hedra_bringup.config import (driver_calibration, EXECUTORS, HARDWARE, load_parameters,
-                                  NODES, profile_path, ProfileError)
+from hedra_bringup.config import (config_path, ConfigError, driver_calibration, EXECUTORS,
+                                  HARDWARE, load_parameters, NODES)
 
 COMMAND_PATH = ('ik_node', 'driver_node')  # their own executor for executor events, single
 
@@ -81,18 +81,18 @@ def _collect_handlers(executor, timeout=2.0):
 
 def _check_node_files(parameters, calibration_file):
     """
-    Read every file the nodes will read (drive train, IK profile, gripper profile) up front.
+    Read every file the nodes will read (drive train, robot profile, gripper geometry) first.
 
-    A bad one is then a :class:`ProfileError` naming the file and the field (exit 2 of
+    A bad one is then a :class:`ConfigError` naming the file and the field (exit 2 of
     hedra-bringup) before any board or node starts, not a failed lifecycle transition.
     """
     ik = dict(parameters['ik_node'])
     try:
         load_calibration(calibration_file)
         load_ik_profile(ik.pop('profile', 'paper_sim'), ik)
-        load_gripper_profile(parameters['gripper_node'].get('profile_path') or None)
+        load_gripper_geometry(parameters['gripper_node'].get('geometry_file') or None)
     except InputError as exc:
-        raise ProfileError(str(exc)) from None
+        raise ConfigError(str(exc)) from None
 
 
 class GraphError(RuntimeError):
@@ -102,17 +102,17 @@ class GraphError(RuntimeError):
 class HedraGraph:
     """The HEDRA nodes (+ a board child process) in one process."""
 
-    def __init__(self, profile='paper_sim', hardware='sim', port=None, baud=None,
+    def __init__(self, config='paper_sim', hardware='sim', port=None, baud=None,
                  enable=False, board_args=(), log_dir=None, threads=6, extra_nodes=(),
                  executor='events', overrides=None):
         """
         Describe the graph (nothing runs before :meth:`start`).
 
-        :param profile: bringup profile name (``paper_sim``, ``prototype``) or YAML path
+        :param config: bringup config name (``paper_sim``, ``prototype``) or YAML path
         :param hardware: ``real`` (open ``port``), ``mock`` (hedra-mock-board) or ``sim``
             (hedra-sim-board: MuJoCo robot)
-        :param port: serial device for ``real`` (default: the profile's ``port``)
-        :param baud: override of the profile's baud rate
+        :param port: serial device for ``real`` (default: the config's ``port``)
+        :param baud: override of the config's baud rate
         :param enable: enable the motors once the driver is active
         :param board_args: extra arguments of the board process
         :param log_dir: where the board writes its log (default: a temporary directory)
@@ -121,36 +121,37 @@ class HedraGraph:
             executor
         :param executor: ``multi``, ``handover``, ``events`` or ``single`` (see the module
             docstring)
-        :param overrides: ``{node: {parameter: value}}`` set over the profile's values
+        :param overrides: ``{node: {parameter: value}}`` set over the config's values
             (dotted names for nested parameters, ``limits.max_bend``)
-        :raises ProfileError: on an unusable profile, hardware, executor or override
+        :raises ConfigError: on an unusable config, hardware, executor or override
         """
         if hardware not in HARDWARE:
-            raise ProfileError(f'hardware must be one of {", ".join(HARDWARE)}, got '
-                               f'{hardware!r}')
+            raise ConfigError(f'hardware must be one of {", ".join(HARDWARE)}, got '
+                              f'{hardware!r}')
         if executor not in EXECUTORS:
-            raise ProfileError(f'executor must be one of {", ".join(EXECUTORS)}, got '
-                               f'{executor!r}')
+            raise ConfigError(f'executor must be one of {", ".join(EXECUTORS)}, got '
+                              f'{executor!r}')
         self.overrides = {node: dict(values) for node, values in (overrides or {}).items()}
         unknown = sorted(set(self.overrides) - set(NODES))
         if unknown:
-            raise ProfileError(f'overrides for {", ".join(unknown)}: the nodes are '
-                               f'{", ".join(NODES)}')
-        self.profile_file = profile_path(profile)
-        self.parameters = load_parameters(self.profile_file)
+            raise ConfigError(f'overrides for {", ".join(unknown)}: the nodes are '
+                              f'{", ".join(NODES)}')
+        self.config_file = config_path(config)
+        self.parameters = load_parameters(self.config_file)
         for node, values in self.overrides.items():
             self.parameters[node].update(values)
         self.calibration_file = driver_calibration(self.parameters,
-                                                   os.path.dirname(self.profile_file))
+                                                   os.path.dirname(self.config_file))
         _check_node_files(self.parameters, self.calibration_file)
-        self.profile_name = str(self.parameters['ik_node'].get('profile', profile))
+        # The robot model the nodes run (ik_node's hedra_ik profile), e.g. for the sim board.
+        self.profile_name = str(self.parameters['ik_node'].get('profile', 'paper_sim'))
         self.hardware = hardware
         self.port = port or self.parameters['driver_node'].get('port', '/dev/ttyACM0')
         try:
             self.baud = int(baud or self.parameters['driver_node'].get('baud', 115200))
         except (TypeError, ValueError):
-            raise ProfileError(f'driver_node.baud: not an integer: '
-                               f'{self.parameters["driver_node"].get("baud")!r}') from None
+            raise ConfigError(f'driver_node.baud: not an integer: '
+                              f'{self.parameters["driver_node"].get("baud")!r}') from None
         self.enable_motors = enable
         self.board_args = list(board_args)
         self.log_dir = log_dir or tempfile.mkdtemp(prefix='hedra_bringup_')
@@ -204,7 +205,7 @@ class HedraGraph:
             self._start_board()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        params_file = ['--ros-args', '--params-file', self.profile_file]
+        params_file = ['--ros-args', '--params-file', self.config_file]
         driver_overrides = [Parameter('port', value=self.port),
                             Parameter('baud', value=self.baud),
                             Parameter('calibration_file', value=self.calibration_file),
@@ -227,7 +228,7 @@ class HedraGraph:
                 **kwargs)
         except Exception as exc:  # noqa: B902 - any refusal of a node is a start failure
             what = ' and the overrides' if self.overrides else ''
-            raise GraphError(f'a node refused the profile {self.profile_file}{what}: '
+            raise GraphError(f'a node refused the config {self.config_file}{what}: '
                              f'{type(exc).__name__}: {exc}') from exc
         driver = self.nodes['driver_node']
         if driver.trigger_configure() != TransitionCallbackReturn.SUCCESS:

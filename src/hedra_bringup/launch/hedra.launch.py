@@ -1,14 +1,15 @@
 """
 Launch the HEDRA graph on a system ROS 2 Jazzy install (``ros2 launch hedra_bringup ...``).
 
-    ros2 launch hedra_bringup hedra.launch.py hardware:=real profile:=prototype \
+    ros2 launch hedra_bringup hedra.launch.py hardware:=real config:=prototype \
         port:=/dev/ttyACM0
-    ros2 launch hedra_bringup hedra.launch.py hardware:=sim profile:=paper_sim
+    ros2 launch hedra_bringup hedra.launch.py hardware:=sim config:=paper_sim
 
-Arguments (all have defaults): ``profile`` (paper_sim | prototype: config/<profile>.yaml),
-``hardware`` (real | mock | sim), ``port`` (the board's device, empty: the profile's; for
+Arguments (all have defaults): ``config`` (the bringup config: paper_sim | prototype, i.e.
+config/<name>.yaml, or a parameters YAML path), ``hardware`` (real | mock | sim), ``port``
+(the board's device, empty: the config's; for
 mock/sim the symlink the stand-in board keeps pointing at its pty, default
-/tmp/hedra_board), ``baud`` (empty: the profile's), ``enable``
+/tmp/hedra_board), ``baud`` (empty: the config's), ``enable``
 (true: call /driver_node/enable once the driver is active; default false).
 
 Starts ik_node, driver_node (a lifecycle node: configured once the board is there, then
@@ -34,11 +35,12 @@ from lifecycle_msgs.msg import Transition
 import yaml
 
 ARGUMENTS = (
-    ('profile', 'paper_sim', 'bringup profile: paper_sim or prototype (config/<profile>.yaml)'),
+    ('config', 'paper_sim', 'bringup config: paper_sim or prototype (config/<name>.yaml), or '
+                            'a parameters YAML path'),
     ('hardware', 'sim', 'real (the board on port), mock (hedra-mock-board) or sim (MuJoCo)'),
-    ('port', '', 'serial device (empty: the profile port for real, /tmp/hedra_board for '
+    ('port', '', 'serial device (empty: the config port for real, /tmp/hedra_board for '
              'mock/sim: the symlink the stand-in board keeps pointing at its pty)'),
-    ('baud', '', 'baud rate (empty: the profile driver_node baud)'),
+    ('baud', '', 'baud rate (empty: the config driver_node baud)'),
     ('enable', 'false', 'true: enable the motors once the driver is active'),
 )
 
@@ -54,21 +56,26 @@ def _transition(driver, transition_id):
 
 
 def _graph(context):
-    profile = LaunchConfiguration('profile').perform(context)
+    name = LaunchConfiguration('config').perform(context)
     hardware = LaunchConfiguration('hardware').perform(context)
     port = LaunchConfiguration('port').perform(context)
     enable = LaunchConfiguration('enable').perform(context).lower() in ('1', 'true', 'yes')
     config = os.path.join(get_package_share_directory('hedra_bringup'), 'config')
-    params_file = os.path.join(config, profile + '.yaml')
+    if name.endswith(('.yaml', '.yml')) or os.sep in name:
+        params_file = os.path.abspath(name)
+    else:
+        params_file = os.path.join(config, name + '.yaml')
     with open(params_file, encoding='utf-8') as stream:
         sections = yaml.safe_load(stream)
     driver_params = sections['driver_node']['ros__parameters']
     ik_profile = sections['ik_node']['ros__parameters']['profile']
     baud = LaunchConfiguration('baud').perform(context) or str(driver_params['baud'])
     port = port or (driver_params['port'] if hardware == 'real' else '/tmp/hedra_board')
-    calibration = os.path.join(config, driver_params['calibration_file'])
+    # A bare calibration name sits beside the config file (an absolute path stays as is).
+    calibration = os.path.join(os.path.dirname(params_file), driver_params['calibration_file'])
 
-    actions = [LogInfo(msg=f'HEDRA: profile {profile}, hardware {hardware}, port {port}')]
+    actions = [LogInfo(msg=f'HEDRA: config {name} (robot {ik_profile}), hardware {hardware}, '
+                           f'port {port}')]
     driver = LifecycleNode(
         package='hedra_driver', executable='driver_node', name='driver_node', namespace='',
         output='screen',

@@ -46,13 +46,13 @@ def test_executor_choices_and_default():
 
 
 def test_an_override_that_is_not_an_integer_baud_is_a_usage_error(capsys):
-    assert bringup.main(['--hardware', 'mock', '--profile', 'prototype',
+    assert bringup.main(['--hardware', 'mock', '--config', 'prototype',
                          '--set', 'driver_node.baud=fast']) == bringup.EXIT_USAGE
     assert 'driver_node.baud' in capsys.readouterr().err
 
 
-def _profile_copy(tmp_path, replace=None, calibration=None):
-    """Copy the prototype bringup profile (and its calibration) with text replaced."""
+def _config_copy(tmp_path, replace=None, calibration=None):
+    """Copy the prototype bringup config (and its calibration) with text replaced."""
     config = os.path.join(os.path.dirname(__file__), '..', 'config')
     with open(os.path.join(config, 'prototype.yaml'), encoding='utf-8') as stream:
         text = stream.read()
@@ -65,7 +65,7 @@ def _profile_copy(tmp_path, replace=None, calibration=None):
         assert old in cal
         cal = cal.replace(old, new, 1)
     (tmp_path / 'prototype_calibration.yaml').write_text(cal, encoding='utf-8')
-    path = tmp_path / 'bad_profile.yaml'
+    path = tmp_path / 'bad_config.yaml'
     path.write_text(text, encoding='utf-8')
     return str(path)
 
@@ -83,10 +83,10 @@ def _profile_copy(tmp_path, replace=None, calibration=None):
     ({'ik_node:': 'ik_node: !!python/name:os.system\nunused:'}, None, 'not valid YAML'),
 ])
 def test_bad_files_exit_2_in_one_line(tmp_path, capsys, replace, calibration, expected):
-    path = _profile_copy(tmp_path, replace, calibration)
-    assert bringup.main(['--hardware', 'mock', '--profile', path]) == bringup.EXIT_USAGE
+    path = _config_copy(tmp_path, replace, calibration)
+    assert bringup.main(['--hardware', 'mock', '--config', path]) == bringup.EXIT_USAGE
     err = capsys.readouterr().err
-    assert err.startswith('hedra-bringup: invalid profile: ') and err.count('\n') == 1, err
+    assert err.startswith('hedra-bringup: invalid config: ') and err.count('\n') == 1, err
     assert expected in err, err
 
 
@@ -98,3 +98,17 @@ def test_bad_set_values_exit_2(setting, capsys):
     assert exc.value.code == bringup.EXIT_USAGE
     err = capsys.readouterr().err
     assert 'hedra-bringup' in err and 'Traceback' not in err and len(err) < 2000
+
+
+def test_the_old_profile_flag_says_to_use_config(capsys):
+    assert bringup.main(['--hardware', 'mock', '--profile', 'prototype']) == bringup.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err == ('hedra-bringup: --profile is now --config (the bringup config: paper_sim, '
+                   'prototype or a YAML path): --config prototype\n'), err
+
+
+def test_a_missing_config_names_the_built_in_ones(capsys):
+    assert bringup.main(['--hardware', 'mock', '--config', 'no_such']) == bringup.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("hedra-bringup: invalid config: config 'no_such': no file ")
+    assert 'paper_sim, prototype' in err and err.count('\n') == 1, err

@@ -1,8 +1,8 @@
 """
 HedraGraph's executor choice on the mock board: goal in, SET_TARGETS and joint states out.
 
-Each test starts the graph as ``hedra-bringup --hardware mock --profile prototype`` builds it
-(hedra-mock-board on a pty, the profile's calibration), with the IK switched to the
+Each test starts the graph as ``hedra-bringup --hardware mock --config prototype`` builds it
+(hedra-mock-board on a pty, the config's calibration), with the IK switched to the
 force-density QP by an override of ik_node's ``profile`` (the bringup's default, the
 underactuated IK, builds its reach atlas first), on each executor: ``multi``, ``handover``,
 ``events`` and ``single``.  A peer node in a context of its own publishes a bend goal; the
@@ -24,7 +24,7 @@ rclpy = pytest.importorskip('rclpy')
 from action_msgs.msg import GoalStatus  # noqa: E402
 from conftest import force_density_profile, spin_until  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from hedra_bringup.config import ProfileError  # noqa: E402
+from hedra_bringup.config import ConfigError  # noqa: E402
 from hedra_bringup.graph import EXECUTORS, HandOverExecutor, HedraGraph  # noqa: E402
 from hedra_common.qos import COMMAND_QOS  # noqa: E402
 from hedra_driver import protocol  # noqa: E402
@@ -57,9 +57,9 @@ def bend_goal(wind_in):
 
 
 def test_graph_refuses_an_unknown_executor_and_override_node():
-    with pytest.raises(ProfileError, match='executor'):
+    with pytest.raises(ConfigError, match='executor'):
         HedraGraph('prototype', 'mock', executor='threads')
-    with pytest.raises(ProfileError, match='nobody_node'):
+    with pytest.raises(ConfigError, match='nobody_node'):
         HedraGraph('prototype', 'mock', overrides={'nobody_node': {'x': 1}})
 
 
@@ -78,9 +78,9 @@ LOADED_LINK = {'reply_timeout': 0.5, 'retries': 4, 'watchdog_ms': 3000}
 def test_graph_serves_a_goal_and_a_grasp_on_each_executor(kind, peer, tmp_path):
     node, executor = peer
     fd = force_density_profile()
-    # The driver's link and watchdog bounds for a busy test machine (the profile's are a
+    # The driver's link and watchdog bounds for a busy test machine (the config's are a
     # real USB board's): with the machine's cores taken, the mock board or the driver went
-    # unscheduled for over the profile's 3 x 40 ms and the link was declared lost.
+    # unscheduled for over the config's 3 x 40 ms and the link was declared lost.
     graph = HedraGraph('prototype', 'mock', executor=kind, enable=True, log_dir=str(tmp_path),
                        overrides={'ik_node': {'profile': fd}, 'driver_node': LOADED_LINK})
     writes = []

@@ -77,7 +77,7 @@ def test_every_argument_has_a_default_and_the_graph_reads_them():
     tree = _tree()
     arguments = _arguments(tree)
     names = [a[0] for a in arguments]
-    assert {'profile', 'port', 'baud', 'hardware'} <= set(names)
+    assert {'config', 'port', 'baud', 'hardware'} <= set(names)
     for name, default, text in arguments:
         assert isinstance(default, str) and text, name
     declares = [c for c in _calls(tree)
@@ -88,11 +88,11 @@ def test_every_argument_has_a_default_and_the_graph_reads_them():
     assert read == set(names)
 
 
-def test_the_default_profile_and_its_config_files_exist():
+def test_the_default_config_and_its_files_exist():
     arguments = {a[0]: a[1] for a in _arguments(_tree())}
     config = source_config_dir()
-    for profile in {arguments['profile'], 'paper_sim', 'prototype'}:
-        path = os.path.join(config, profile + '.yaml')
+    for name in {arguments['config'], 'paper_sim', 'prototype'}:
+        path = os.path.join(config, name + '.yaml')
         assert os.path.isfile(path), path
         params = load_parameters(path)
         assert os.path.isfile(os.path.join(config, params['driver_node']['calibration_file']))
@@ -178,18 +178,18 @@ def _graph_actions(monkeypatch, tmp_path, **arguments):
     return module._graph(context)
 
 
-@pytest.mark.parametrize('profile,hardware,motors', [('prototype', 'mock', '4'),
-                                                     ('paper_sim', 'mock', '46'),
-                                                     ('paper_sim', 'sim', None),
-                                                     ('prototype', 'real', None)])
-def test_the_graph_built_from_the_arguments(monkeypatch, tmp_path, profile, hardware, motors):
+@pytest.mark.parametrize('config,hardware,motors', [('prototype', 'mock', '4'),
+                                                    ('paper_sim', 'mock', '46'),
+                                                    ('paper_sim', 'sim', None),
+                                                    ('prototype', 'real', None)])
+def test_the_graph_built_from_the_arguments(monkeypatch, tmp_path, config, hardware, motors):
     """Run the launch file's graph function against stand-ins of launch and launch_ros."""
-    actions = _graph_actions(monkeypatch, tmp_path, profile=profile, hardware=hardware)
+    actions = _graph_actions(monkeypatch, tmp_path, config=config, hardware=hardware)
     nodes = {a.kwargs['executable']: a for a in actions if 'executable' in a.kwargs}
     assert set(nodes) == {'driver_node', 'ik_node', 'gripper_node', 'estimate_node',
                           'motion_node'}
     params_file, overrides = nodes['driver_node'].kwargs['parameters']
-    assert os.path.isfile(params_file) and params_file.endswith(profile + '.yaml')
+    assert os.path.isfile(params_file) and params_file.endswith(config + '.yaml')
     assert os.path.isfile(overrides['calibration_file'])
     assert nodes['ik_node'].kwargs['parameters'] == [params_file]
     assert nodes['estimate_node'].kwargs['parameters'] == [params_file]
@@ -210,3 +210,18 @@ def test_the_graph_built_from_the_arguments(monkeypatch, tmp_path, profile, hard
     else:
         assert os.path.isfile(cmd[cmd.index('--calibration') + 1])
         assert cmd[cmd.index('--profile') + 1] == 'paper_sim'
+
+
+def test_a_config_path_and_its_calibration_beside_it(monkeypatch, tmp_path):
+    """``config:=/some/dir/mine.yaml``: that file, and a bare calibration name beside it."""
+    mine = tmp_path / 'mine'
+    mine.mkdir()
+    for name in ('prototype.yaml', 'prototype_calibration.yaml'):
+        (mine / name).write_text(open(os.path.join(source_config_dir(), name),
+                                      encoding='utf-8').read(), encoding='utf-8')
+    path = str(mine / 'prototype.yaml')
+    actions = _graph_actions(monkeypatch, tmp_path, config=path, hardware='real')
+    driver, = [a for a in actions if a.kwargs.get('executable') == 'driver_node']
+    params_file, overrides = driver.kwargs['parameters']
+    assert params_file == path
+    assert overrides['calibration_file'] == str(mine / 'prototype_calibration.yaml')

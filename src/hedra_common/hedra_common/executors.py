@@ -115,13 +115,15 @@ class HandOverExecutor(MultiThreadedExecutor):
 
 
 def run_node(name: str, node_factory: Callable, executor_factory: Callable = make_executor,
-             refusals: Tuple = (ValueError, RuntimeError), args=None) -> None:
+             refusals: Tuple = (ValueError, RuntimeError), args=None,
+             bad_input: Tuple = ()) -> None:
     """
     Run one node until shutdown: what a node's standalone ``main`` does.
 
     ``rclpy.init(args)``, ``executor_factory()`` (a ValueError from it, e.g. a bad
     ``HEDRA_EXECUTOR``: ``NAME: ...`` on stderr, exit 2), ``node_factory()`` (one of
-    ``refusals`` from it, e.g. a bad profile: ``NAME: refusing to start: ...``, exit 1; the
+    ``refusals`` from it, e.g. a bad profile: ``NAME: refusing to start: ...``, exit 1, or
+    exit 2 for one of ``bad_input``, the bad file or parameter every CLI exits 2 for; the
     same exceptions raised later are bugs and propagate), then :func:`spin` for the
     single-threaded kinds or the executor's own ``spin()`` (HandOverExecutor).  Ctrl-C and
     an external shutdown end it quietly; the executor, the node and rclpy are shut down in
@@ -144,11 +146,11 @@ def run_node(name: str, node_factory: Callable, executor_factory: Callable = mak
             spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except refusals as exc:
+    except tuple(bad_input) + tuple(refusals) as exc:
         if node is not None:
             raise
         print(f'{name}: refusing to start: {exc}', file=sys.stderr)
-        raise SystemExit(1)
+        raise SystemExit(2 if isinstance(exc, tuple(bad_input)) else 1)
     finally:
         executor.shutdown()
         if node is not None:

@@ -1,7 +1,7 @@
-# HEDRA three-jaw gripper profile. SI units throughout: m, N, N/m, rad, kg, s, A, V.
+# HEDRA three-jaw gripper geometry. SI units throughout: m, N, N/m, rad, kg, s, A, V.
 # "paper" = a number from the HEDRA paper; "assumed" = a number this package chose because
 # the paper gives none (see hedra_gripper/README.md for the geometry). Calibrate on hardware.
-schema: hedra.gripper_profile/1
+schema: hedra.gripper_geometry/1
 name: paper
 mass: 0.280              # kg, whole gripper (paper); carried by the arm as payload
 fingers: 3               # fingers at 120 deg about the gripper axis

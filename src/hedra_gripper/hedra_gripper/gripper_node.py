@@ -24,15 +24,17 @@ import threading
 
 from hedra_common.executors import HandOverExecutor
 from hedra_common.qos import COMMAND_QOS
+from hedra_common.safe_yaml import InputError
 from hedra_gripper import behaviour as bh
 from hedra_gripper.behaviour import BehaviourConfig, GraspBehaviour, Measurement
-from hedra_gripper.kinematics import GripperModel, load_profile
+from hedra_gripper.kinematics import GripperModel, load_geometry
 from hedra_msgs.action import Grasp
 from hedra_msgs.msg import ActuatorCommand, BoardStatus, GripperState
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -101,8 +103,8 @@ BEHAVIOUR_PARAMETERS = (
     'hold_backoff_speed', 'hold_gain', 'hold_release_fraction', 'effort_time_constant',
     'goal_timeout')
 STRING_PARAMETERS = {
-    'profile_path': ('', 'gripper profile YAML (empty: share/hedra_gripper/config/'
-                     'gripper.yaml)'),
+    'geometry_file': ('', 'gripper geometry YAML (empty: share/hedra_gripper/config/'
+                      'gripper.yaml)'),
     'actuator_name': ('gripper', 'name of the gripper actuator in the driver calibration'),
     'command_kind': ('rest_length', 'ActuatorCommand kind: rest_length or counts'),
 }
@@ -112,7 +114,7 @@ class GripperNode(Node):
     """Grasp action server over the driver's actuator command and joint states."""
 
     def __init__(self, **kwargs):
-        """Declare parameters, load the profile, create topics, timers and the action."""
+        """Declare parameters, load the geometry, create topics, timers and the action."""
         super().__init__('gripper_node', **kwargs)
         self._declare_parameters()
         p = self._param
@@ -123,7 +125,7 @@ class GripperNode(Node):
             raise ValueError('position_per_pull must not be 0')
         self._kind = (ActuatorCommand.KIND_REST_LENGTH if kind == 'rest_length'
                       else ActuatorCommand.KIND_COUNTS)
-        self.model = GripperModel(load_profile(p('profile_path') or None))
+        self.model = GripperModel(load_geometry(p('geometry_file') or None))
         config = self._behaviour_config({})
         self.behaviour = GraspBehaviour(config, self._free_tension)
         self._name = p('actuator_name')
@@ -435,7 +437,7 @@ class GripperNode(Node):
 
 def main(args=None):
     """
-    Run the gripper node on a multi-threaded executor; 1 on an invalid configuration.
+    Run the gripper node on a multi-threaded executor; 2 on an invalid configuration.
 
     The grasp action's execute loop holds a thread while the subscriptions and timers go on,
     so it needs threads: hedra_common's HandOverExecutor, not rclpy's MultiThreadedExecutor,
@@ -450,9 +452,12 @@ def main(args=None):
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, OSError) as exc:  # bad profile or parameters: say why, do not start
+    except InputError as exc:  # a bad geometry file: its message names the file and field
+        print(f'gripper_node: not starting: {exc}', file=sys.stderr)
+        return 2
+    except (ValueError, OSError, ParameterException) as exc:  # bad parameters, no file
         print(f'gripper_node: not starting: {type(exc).__name__}: {exc}', file=sys.stderr)
-        return 1
+        return 2
     finally:
         if node is not None:
             node.destroy_node()

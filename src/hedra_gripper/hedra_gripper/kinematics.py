@@ -7,7 +7,7 @@ The paper gives four numbers for the mechanism: a link L1 = 72.45 mm, a link
 L2 = 23 mm, a ground link of 54 mm and a spring that is 35 mm free and 15 mm
 long when the gripper is fully closed (and a mass of 280 g).  It does not give a
 drawing with dimensions, so this module *assumes* the following mechanism and
-keeps every other dimension a profile parameter marked "assumed":
+keeps every other dimension a geometry parameter marked "assumed":
 
 * Three identical fingers at 120 degrees about the gripper axis.  Each finger
   lives in its own radial plane: ``x`` radially outward, ``z`` along the axis
@@ -28,7 +28,7 @@ keeps every other dimension a profile parameter marked "assumed":
 * ``p = 0`` is fully open (spring at its open length, 35 mm = free by default);
   ``p = p_max = spring_open_length - spring_closed_length`` (20 mm) is fully
   closed (spring at 15 mm).  The open finger angle is a parameter (assumed);
-  the lever length of the default profile is chosen so that the fingertips meet
+  the lever length of the default geometry is chosen so that the fingertips meet
   on the axis (aperture ~0) at ``p_max``.
 
 The *aperture* is what ``hedra_msgs/GripperState`` calls it: the distance from
@@ -52,10 +52,10 @@ from hedra_common.safe_yaml import InputError, read_yaml
 import numpy as np
 from scipy.optimize import brentq
 
-SCHEMA = 'hedra.gripper_profile/1'
+SCHEMA = 'hedra.gripper_geometry/1'
 _LENGTH = dict(above=0.0, low=1e-6, high=1.0)  # m
 # section -> {field: (required, bounds)}; numbers outside these are not a gripper
-_PROFILE_FIELDS = {
+_GEOMETRY_FIELDS = {
     'linkage': {
         'finger_length': (True, _LENGTH), 'coupler_length': (True, _LENGTH),
         'ground_link': (True, _LENGTH), 'lever_length': (True, _LENGTH),
@@ -82,17 +82,17 @@ _TOP_FIELDS = ('schema', 'name', 'mass', 'fingers', 'linkage', 'spring', 'calibr
                'drive')
 
 
-class GripperProfileError(InputError):
-    """An invalid gripper profile: ``FILE: FIELD: REASON`` (a :class:`ValueError`)."""
+class GripperGeometryError(InputError):
+    """An invalid gripper geometry: ``FILE: FIELD: REASON`` (a :class:`ValueError`)."""
 
 
 class GripperLimitError(ValueError):
     """A pull or aperture outside the gripper's travel (fully open ... fully closed)."""
 
 
-def default_profile_path():
+def default_geometry_path():
     """
-    Return the path of the default profile ``config/gripper.yaml``.
+    Return the path of the default geometry ``config/gripper.yaml``.
 
     The source tree's copy (beside this package) when running from the source tree,
     else the installed copy (``share/hedra_gripper/config``, found through the ament
@@ -113,54 +113,54 @@ def default_profile_path():
     for path in candidates:
         if os.path.isfile(path):
             return os.path.normpath(path)
-    raise FileNotFoundError('hedra_gripper profile gripper.yaml not found in '
+    raise FileNotFoundError('hedra_gripper geometry gripper.yaml not found in '
                             + ', '.join(candidates))
 
 
-def load_profile(path=None):
+def load_geometry(path=None):
     """
-    Load and check a gripper profile YAML into a dict (see ``config/gripper.yaml``).
+    Load and check a gripper geometry YAML into a dict (see ``config/gripper.yaml``).
 
-    :raises GripperProfileError: ``FILE: FIELD: REASON`` for the first bad field (also when
+    :raises GripperGeometryError: ``FILE: FIELD: REASON`` for the first bad field (also when
         the numbers are each in range but make no gripper, e.g. a coupler that cannot reach)
     """
-    path = path or default_profile_path()
+    path = path or default_geometry_path()
     try:
-        profile = read_yaml(path)
-        check_profile(profile)
-        GripperModel(profile)
+        geometry = read_yaml(path)
+        check_geometry(geometry)
+        GripperModel(geometry)
     except InputError as exc:
-        raise exc.located(path, GripperProfileError) from None
+        raise exc.located(path, GripperGeometryError) from None
     except ValueError as exc:
-        raise GripperProfileError('(model)', str(exc), path) from None
-    return profile
+        raise GripperGeometryError('(model)', str(exc), path) from None
+    return geometry
 
 
-def check_profile(profile):
+def check_geometry(geometry):
     """
-    Check the fields of a gripper profile dict: known keys, finite numbers in range.
+    Check the fields of a gripper geometry dict: known keys, finite numbers in range.
 
     :raises InputError: naming the field
     """
-    fields.mapping(profile, '(top level)')
-    fields.check_keys(profile, _TOP_FIELDS)
-    if 'schema' in profile:
-        fields.choice(profile['schema'], 'schema', (SCHEMA,))
-    if 'name' in profile:
-        fields.text(profile['name'], 'name')
-    fields.number(profile.get('mass', 0.0), 'mass', 0.0, 100.0)
-    fields.number(profile.get('fingers', 3), 'fingers', 1, 12, integer=True)
-    for section, spec in _PROFILE_FIELDS.items():
-        if section == 'drive' and section not in profile:
+    fields.mapping(geometry, '(top level)')
+    fields.check_keys(geometry, _TOP_FIELDS)
+    if 'schema' in geometry:
+        fields.choice(geometry['schema'], 'schema', (SCHEMA,))
+    if 'name' in geometry:
+        fields.text(geometry['name'], 'name')
+    fields.number(geometry.get('mass', 0.0), 'mass', 0.0, 100.0)
+    fields.number(geometry.get('fingers', 3), 'fingers', 1, 12, integer=True)
+    for section, spec in _GEOMETRY_FIELDS.items():
+        if section == 'drive' and section not in geometry:
             continue  # only the mock plant needs the drive train
-        values = fields.mapping(profile.get(section), section)
+        values = fields.mapping(geometry.get(section), section)
         fields.check_keys(values, spec, section)
         for name, (required, bounds) in spec.items():
             if name in values:
                 fields.number(values[name], fields.join(section, name), **bounds)
             elif required:
                 raise InputError(fields.join(section, name), 'missing')
-    table = profile.get('calibration_table')
+    table = geometry.get('calibration_table')
     if table is not None:
         fields.mapping(table, 'calibration_table')
         fields.check_keys(table, ('pull', 'aperture'), 'calibration_table')
@@ -264,7 +264,7 @@ class LinkageModel(_ApertureModel):
 
     def __init__(self, finger_length, coupler_length, ground_link, lever_length,
                  lever_angle, slider_pin_radius, open_finger_angle, max_pull):
-        """Build from the profile's ``linkage`` section (m, rad) and the spring travel (m)."""
+        """Build from the geometry's ``linkage`` section (m, rad) and the spring travel (m)."""
         for name, value in (('finger_length', finger_length),
                             ('coupler_length', coupler_length),
                             ('ground_link', ground_link), ('lever_length', lever_length),
@@ -371,72 +371,73 @@ class TableModel(_ApertureModel):
 
 
 class GripperModel:
-    """Aperture model + spring + statics of one gripper, built from a profile dict."""
+    """Aperture model + spring + statics of one gripper, built from a geometry dict."""
 
-    def __init__(self, profile):
-        """Build from a profile dict as ``load_profile`` returns it."""
-        sp = profile['spring']
+    def __init__(self, geometry):
+        """Build from a geometry dict as ``load_geometry`` returns it."""
+        sp = geometry['spring']
         self.spring = Spring(sp['free_length'], sp['closed_length'],
                              sp.get('open_length', sp['free_length']), sp['rate'])
-        self.n_fingers = int(profile.get('fingers', 3))
-        self.mass = float(profile.get('mass', 0.0))
-        table = profile.get('calibration_table')
+        self.n_fingers = int(geometry.get('fingers', 3))
+        self.mass = float(geometry.get('mass', 0.0))
+        table = geometry.get('calibration_table')
         if table:
-            self.geometry = TableModel(table['pull'], table['aperture'])
-            if abs(self.geometry.max_pull - self.spring.max_pull) > 1e-6:
+            self.aperture_model = TableModel(table['pull'], table['aperture'])
+            if abs(self.aperture_model.max_pull - self.spring.max_pull) > 1e-6:
                 raise ValueError('calibration table must span the spring travel '
-                                 f'{self.spring.max_pull} m, ends at {self.geometry.max_pull}')
+                                 f'{self.spring.max_pull} m, ends at '
+                                 f'{self.aperture_model.max_pull}')
         else:
-            lk = profile['linkage']
-            self.geometry = LinkageModel(
+            lk = geometry['linkage']
+            self.aperture_model = LinkageModel(
                 lk['finger_length'], lk['coupler_length'], lk['ground_link'],
                 lk['lever_length'], lk['lever_angle'], lk['slider_pin_radius'],
                 lk['open_finger_angle'], self.spring.max_pull)
 
     @classmethod
     def from_yaml(cls, path=None):
-        """Build from a profile YAML (default: the package's config/gripper.yaml)."""
-        return cls(load_profile(path))
+        """Build from a geometry YAML (default: the package's config/gripper.yaml)."""
+        return cls(load_geometry(path))
 
     @property
     def max_pull(self):
         """Cable pull from fully open to fully closed, m."""
-        return self.geometry.max_pull
+        return self.aperture_model.max_pull
 
     @property
     def open_aperture(self):
         """Aperture fully open, m."""
-        return self.geometry.open_aperture
+        return self.aperture_model.open_aperture
 
     @property
     def closed_aperture(self):
         """Aperture fully closed, m."""
-        return self.geometry.closed_aperture
+        return self.aperture_model.closed_aperture
 
     def aperture(self, pull):
         """Aperture (m) at a cable pull (m); GripperLimitError outside the travel."""
-        return self.geometry.aperture(pull)
+        return self.aperture_model.aperture(pull)
 
     def pull(self, aperture):
         """Invert aperture(): cable pull in m for an aperture in m (limits checked)."""
-        return self.geometry.pull(aperture)
+        return self.aperture_model.pull(aperture)
 
     def clamp_aperture(self, aperture):
         """Clamp an aperture into [fully closed, fully open]."""
-        return self.geometry.clamp_aperture(aperture)
+        return self.aperture_model.clamp_aperture(aperture)
 
     def jacobian(self, pull):
         """Return ``-da/dp`` at a pull (dimensionless, > 0)."""
-        return self.geometry.jacobian(pull)
+        return self.aperture_model.jacobian(pull)
 
     def spring_length(self, pull):
         """Spring length at a pull, m."""
-        self.geometry.check_pull(pull)
+        self.aperture_model.check_pull(pull)
         return self.spring.length(pull)
 
     def spring_force(self, pull):
         """Spring return force at a pull, N."""
-        return self.spring.force(self.geometry.check_pull(pull))
+        return self.spring.force(self.aperture_model.check_pull(pull))
 
     def holding_tension(self, aperture, contact_force=0.0):
         """

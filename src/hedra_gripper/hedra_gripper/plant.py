@@ -5,7 +5,7 @@ The gripper as a plant for the mock board's motor 3 (plain Python, no rclpy).
 plant interface of ``hedra_driver.mock_board``: the board's position loop hands
 it a duty in -1 ... 1 and reads back the encoder counts and the motor current.
 
-What it simulates (every constant from the profile's ``drive`` section):
+What it simulates (every constant from the geometry file's ``drive`` section):
 
 * a brushed DC gearmotor at the output shaft: current
   ``I = (duty V - k_e w) / R`` (reported as ``|I| + free_current``, the driver's
@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from hedra_gripper.kinematics import GripperModel, load_profile
+from hedra_gripper.kinematics import GripperModel, load_geometry
 
 GRAVITY = 9.81
 
@@ -88,11 +88,11 @@ class GripperPlant:
     stop_stiffness = 2.0e5     # N/m at the cable, end stop beyond full pull
     table_points = 2001
 
-    def __init__(self, profile=None, obj=None, model=None):
-        """Build from a profile dict (default profile if None) and an optional object."""
-        profile = profile or load_profile()
-        self.model = model or GripperModel(profile)
-        drive = profile['drive']
+    def __init__(self, geometry=None, obj=None, model=None):
+        """Build from a geometry dict (default geometry if None) and an optional object."""
+        geometry = geometry or load_geometry()
+        self.model = model or GripperModel(geometry)
+        drive = geometry['drive']
         self.spool_radius = float(drive['spool_radius'])
         self.counts_per_rev = float(drive['counts_per_rev'])
         self.voltage = float(drive['supply_voltage'])

@@ -3,7 +3,7 @@
 import math
 
 from hedra_gripper.kinematics import GripperLimitError, GripperModel, LinkageModel
-from hedra_gripper.kinematics import load_profile, TableModel
+from hedra_gripper.kinematics import load_geometry, TableModel
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
@@ -15,7 +15,7 @@ APERTURES = st.floats(min_value=MODEL.closed_aperture, max_value=MODEL.open_aper
 
 
 def test_paper_numbers_and_travel():
-    lk = MODEL.geometry
+    lk = MODEL.aperture_model
     assert lk.finger_length == pytest.approx(0.07245)
     assert lk.coupler_length == pytest.approx(0.023)
     assert lk.pivot_radius == pytest.approx(0.054 / math.sqrt(3))
@@ -92,12 +92,12 @@ def test_negative_contact_force_rejected():
 
 
 def test_table_model_replaces_linkage():
-    profile = load_profile()
+    geometry = load_geometry()
     pulls = [i * 0.002 for i in range(11)]
-    profile['calibration_table'] = {'pull': pulls,
-                                    'aperture': [MODEL.aperture(p) for p in pulls]}
-    table = GripperModel(profile)
-    assert isinstance(table.geometry, TableModel)
+    geometry['calibration_table'] = {'pull': pulls,
+                                     'aperture': [MODEL.aperture(p) for p in pulls]}
+    table = GripperModel(geometry)
+    assert isinstance(table.aperture_model, TableModel)
     for a in (0.001, 0.01, 0.03, 0.044):
         assert table.aperture(table.pull(a)) == pytest.approx(a, abs=1e-12)
         assert table.pull(a) == pytest.approx(MODEL.pull(a), abs=2e-4)

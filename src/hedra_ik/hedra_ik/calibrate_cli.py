@@ -10,13 +10,13 @@
         [--report report.yaml] [--holdout 0.25] [--pretension groups|scale|none]
         [--fit k_active,k_rim,k_saddle,payload_mass,pretension,encoder_offsets]
         [--calibration driver_cal.yaml --calibration-out driver_cal_fitted.yaml]
-        [--bringup prototype.yaml --bringup-out my_robot.yaml]
+        [--bringup prototype.yaml --bringup-out my_bringup.yaml]
 
 ``fit`` prints every parameter (nominal, fitted, standard error, whether the data determine
 it), the condition number, and the held-out prediction error of the nominal and the fitted
 model; it writes the calibrated profile (every node and CLI takes it as ``profile``) and,
 given the driver's calibration, a copy whose ``rest_length_at_zero`` carries the fitted
-encoder offsets, and given a bringup parameters file, a copy whose nodes with a
+encoder offsets, and given a bringup config, a copy whose nodes with a
 ``profile`` (ik_node, estimate_node, motion_node) run the calibrated profile (ik_node's
 model fields set to the fitted values, which a parameters file would otherwise override)
 and whose ``driver_node`` reads that calibration. Exit 0 on a fit, 1 when the fit did not
@@ -69,7 +69,7 @@ def build_parser():
     fit.add_argument('--calibration', help="the driver's calibration (hedra.calibration/1) "
                      'the run was recorded with')
     fit.add_argument('--calibration-out', help='write it with the fitted encoder offsets')
-    fit.add_argument('--bringup', help='a bringup parameters file (e.g. hedra_bringup\'s '
+    fit.add_argument('--bringup', help='a bringup config (e.g. hedra_bringup\'s '
                      'config/prototype.yaml)')
     fit.add_argument('--bringup-out', help='write it with every node that takes a profile '
                      '(ik_node, estimate_node, motion_node) on the calibrated one, and '
@@ -164,7 +164,7 @@ def _write_bringup(path_in, path_out, profile_path, fitted, calibration_path):
         ik = doc['ik_node']['ros__parameters']
     except (KeyError, TypeError):
         raise CalibrationDataError(f'{path_in}: ik_node.ros__parameters: missing (not a '
-                                   'bringup parameters file)') from None
+                                   'bringup config)') from None
     # every node that takes a robot profile (ik_node, estimate_node, motion_node) gets it
     for section in doc.values():
         params = section.get('ros__parameters') if isinstance(section, dict) else None

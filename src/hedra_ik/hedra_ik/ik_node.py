@@ -239,9 +239,9 @@ class IKNode(Node):
 
 
 def main(args=None):
-    """Run the node until shutdown (a bad profile: one line, exit 1)."""
-    run_node('ik_node', IKNode, refusals=(ValueError, RuntimeError, ParameterException),
-             args=args)
+    """Run the node until shutdown (a bad profile or parameter: one line, exit 2)."""
+    run_node('ik_node', IKNode, refusals=(RuntimeError,),
+             bad_input=(ValueError, ParameterException), args=args)
 
 
 if __name__ == '__main__':

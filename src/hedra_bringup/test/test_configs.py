@@ -1,10 +1,10 @@
-"""The bringup profiles: every parameter is one its node declares; bad profiles refused."""
+"""The bringup configs: every parameter is one its node declares; bad configs refused."""
 
 import math
 import os
 
-from hedra_bringup.config import (driver_calibration, load_parameters, NODES, profile_path,
-                                  ProfileError, resolve, source_config_dir)
+from hedra_bringup.config import (config_path, ConfigError, driver_calibration,
+                                  load_parameters, NODES, resolve, source_config_dir)
 import pytest
 import yaml
 
@@ -19,7 +19,7 @@ from rclpy.exceptions import ParameterException  # noqa: E402
 from rclpy.lifecycle import TransitionCallbackReturn  # noqa: E402
 
 CONFIG = source_config_dir()
-PROFILES = ('paper_sim', 'prototype')
+CONFIGS = ('paper_sim', 'prototype')
 ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
 NODE_CLASSES = {'ik_node': IKNode, 'driver_node': DriverNode, 'gripper_node': GripperNode,
                 'estimate_node': EstimateNode, 'motion_node': MotionNode}
@@ -34,13 +34,13 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-def _path(profile):
-    return os.path.join(CONFIG, profile + '.yaml')
+def _path(config):
+    return os.path.join(CONFIG, config + '.yaml')
 
 
-@pytest.mark.parametrize('profile', PROFILES)
-def test_every_parameter_in_the_profile_is_declared_with_that_value(context, profile):
-    params = load_parameters(_path(profile))
+@pytest.mark.parametrize('config', CONFIGS)
+def test_every_parameter_in_the_config_is_declared_with_that_value(context, config):
+    params = load_parameters(_path(config))
     assert set(params) == set(NODES)
     for name, cls in NODE_CLASSES.items():
         overrides = []
@@ -49,15 +49,15 @@ def test_every_parameter_in_the_profile_is_declared_with_that_value(context, pro
             calibration = resolve(params[name]['calibration_file'], CONFIG)
             params[name]['calibration_file'] = calibration
             overrides = [rclpy.parameter.Parameter('calibration_file', value=calibration)]
-        node = cls(context=context, cli_args=['--ros-args', '--params-file', _path(profile)],
+        node = cls(context=context, cli_args=['--ros-args', '--params-file', _path(config)],
                    parameter_overrides=overrides)
         try:
             declared = {n: p.value for n, p in node._parameters.items()
                         if n not in ROS_BUILTIN}
             unknown = sorted(set(params[name]) - set(declared))
-            assert not unknown, f'{profile}: {name} does not declare {unknown}'
+            assert not unknown, f'{config}: {name} does not declare {unknown}'
             missing = sorted(set(declared) - set(params[name]))
-            assert not missing, f'{profile}: {name} parameters not in the profile: {missing}'
+            assert not missing, f'{config}: {name} parameters not in the config: {missing}'
             for key, value in params[name].items():
                 got = declared[key]
                 if isinstance(value, float) or isinstance(got, float):
@@ -70,9 +70,9 @@ def test_every_parameter_in_the_profile_is_declared_with_that_value(context, pro
             node.destroy_node()
 
 
-@pytest.mark.parametrize('profile', PROFILES)
-def test_profile_calibration_matches_the_ik_actuators(profile):
-    params = load_parameters(_path(profile))
+@pytest.mark.parametrize('config', CONFIGS)
+def test_config_calibration_matches_the_ik_actuators(config):
+    params = load_parameters(_path(config))
     calibration = load_calibration(driver_calibration(params, CONFIG))
     from hedra_ik.model import RobotModel
     robot = RobotModel.from_profile(params['ik_node']['profile'])
@@ -84,10 +84,10 @@ def test_profile_calibration_matches_the_ik_actuators(profile):
     assert gripper.free_current == params['gripper_node']['free_current']
 
 
-@pytest.mark.parametrize('profile', PROFILES)
-def test_calibration_zero_is_the_ik_reference(profile):
+@pytest.mark.parametrize('config', CONFIGS)
+def test_calibration_zero_is_the_ik_reference(config):
     from hedra_ik.solver import IKSolver
-    params = load_parameters(_path(profile))
+    params = load_parameters(_path(config))
     calibration = load_calibration(driver_calibration(params, CONFIG)).by_name()
     reference = IKSolver(params['ik_node']['profile']).reference.actuator_rest_lengths
     for name, length in reference.items():
@@ -109,7 +109,7 @@ def test_generated_paper_sim_calibration_is_up_to_date():
                 assert stored[name][key] == value, (name, key)
 
 
-def test_ik_node_refuses_an_invalid_profile(context, tmp_path):
+def test_ik_node_refuses_an_invalid_robot_profile(context, tmp_path):
     with open(_path('paper_sim'), encoding='utf-8') as stream:
         data = yaml.safe_load(stream)
     data['ik_node']['ros__parameters']['r'] = -0.1
@@ -136,18 +136,18 @@ def test_driver_refuses_an_invalid_calibration(context, tmp_path):
         node.destroy_node()
 
 
-def test_profile_errors_name_the_problem(tmp_path):
-    with pytest.raises(ProfileError, match='no file'):
-        profile_path('no_such_profile')
+def test_config_errors_name_the_problem(tmp_path):
+    with pytest.raises(ConfigError, match='no file'):
+        config_path('no_such_config')
     broken = tmp_path / 'broken.yaml'
     broken.write_text('ik_node:\n  ros__parameters: {}\n')
-    with pytest.raises(ProfileError, match='driver_node'):
+    with pytest.raises(ConfigError, match='driver_node'):
         load_parameters(str(broken))
-    with pytest.raises(ProfileError, match='calibration_file'):
+    with pytest.raises(ConfigError, match='calibration_file'):
         driver_calibration({'driver_node': {'calibration_file': 'nope.yaml'}}, str(tmp_path))
 
 
-def test_gripper_node_refuses_an_invalid_profile(context, tmp_path):
+def test_gripper_node_refuses_invalid_parameters(context, tmp_path):
     with open(_path('prototype'), encoding='utf-8') as stream:
         data = yaml.safe_load(stream)
     data['gripper_node']['ros__parameters']['command_kind'] = 'torque'

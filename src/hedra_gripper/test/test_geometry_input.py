@@ -1,30 +1,32 @@
-"""Hostile gripper profile files: one GripperProfileError naming the file and the field."""
+"""Hostile gripper geometry files: one GripperGeometryError naming the file and the field."""
 
 import math
+import subprocess
+import sys
 
-from hedra_gripper.kinematics import (check_profile, default_profile_path, GripperProfileError,
-                                      load_profile)
+from hedra_gripper.kinematics import (check_geometry, default_geometry_path, GripperGeometryError,
+                                      load_geometry)
 from hedra_common.safe_yaml import InputError, read_yaml
 from hypothesis import example, given, settings, strategies as st
 import pytest
 
-SHIPPED = read_yaml(default_profile_path())
-with open(default_profile_path(), encoding='utf-8') as _stream:
+SHIPPED = read_yaml(default_geometry_path())
+with open(default_geometry_path(), encoding='utf-8') as _stream:
     SHIPPED_TEXT = _stream.read()
 
 
 def refused(tmp_path, text):
     path = tmp_path / 'gripper.yaml'
     path.write_bytes(text if isinstance(text, bytes) else text.encode('utf-8'))
-    with pytest.raises(GripperProfileError) as info:
-        load_profile(str(path))
+    with pytest.raises(GripperGeometryError) as info:
+        load_geometry(str(path))
     message = str(info.value)
     assert message.startswith(f'{path}: ') and '\n' not in message, message
     return message[len(str(path)) + 2:]
 
 
-def test_shipped_profile_loads():
-    assert load_profile()['linkage']['finger_length'] == pytest.approx(0.07245)
+def test_shipped_geometry_loads():
+    assert load_geometry()['linkage']['finger_length'] == pytest.approx(0.07245)
 
 
 @pytest.mark.parametrize('old, new, expected', [
@@ -38,9 +40,9 @@ def test_shipped_profile_loads():
     ('fingers: 3', 'null: 3', 'None: keys must be names'),
     ('coupler_length: 0.023', 'coupler_length: 0.001', '(model): coupler cannot reach'),
     ('linkage:', 'linkages:', "linkages: unknown field (did you mean 'linkage'?)"),
-    ('schema: hedra.gripper_profile/1', 'schema: [', 'not valid YAML'),
+    ('schema: hedra.gripper_geometry/1', 'schema: [', 'not valid YAML'),
 ])
-def test_bad_gripper_profile(tmp_path, old, new, expected):
+def test_bad_gripper_geometry(tmp_path, old, new, expected):
     assert old in SHIPPED_TEXT
     assert refused(tmp_path, SHIPPED_TEXT.replace(old, new, 1)).startswith(expected)
 
@@ -66,11 +68,27 @@ values = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text
 @example(('drive', 'gear_efficiency'), math.inf)
 def test_any_field_value_passes_or_names_the_field(field, value):
     section, name = field
-    profile = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SHIPPED.items()}
-    profile[section][name] = value
+    geometry = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SHIPPED.items()}
+    geometry[section][name] = value
     try:
-        check_profile(profile)
+        check_geometry(geometry)
     except InputError as exc:
         assert str(exc).startswith(f'{section}.{name}: '), str(exc)
     else:
         assert isinstance(value, (int, float)) and math.isfinite(value)
+
+
+@pytest.mark.parametrize('text, field', [
+    ('schema: [\n', 'not valid YAML'),
+    (SHIPPED_TEXT.replace('rate: 400.0', 'rate: 1e999', 1), 'spring.rate: must be finite'),
+])
+def test_gripper_node_exits_2_on_a_bad_geometry_file(tmp_path, text, field):
+    path = tmp_path / 'gripper.yaml'
+    path.write_text(text)
+    # A refused start happens before the node spins: generous bound for a loaded machine.
+    out = subprocess.run([sys.executable, '-m', 'hedra_gripper.gripper_node', '--ros-args',
+                          '-p', f'geometry_file:={path}'],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count('\n') == 1 and 'Traceback' not in out.stderr, out.stderr
+    assert f'{path}: {field}' in out.stderr, out.stderr

@@ -1,0 +1,44 @@
+"""ik_node started on a bad profile file or parameter: exit 2 with one line, no traceback."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def start_ik_node(*parameters):
+    """Run ``ik_node`` as its own process with ``-p`` parameters; return (code, stderr)."""
+    cmd = [sys.executable, '-m', 'hedra_ik.ik_node', '--ros-args']
+    for parameter in parameters:
+        cmd += ['-p', parameter]
+    # A refused start happens before the node spins: generous bound for a loaded machine.
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    return out.returncode, out.stderr
+
+
+@pytest.mark.parametrize('text, field', [
+    ('n_bodies: .nan\n', 'n_bodies: expected an integer'),
+    ('schema: [\n', 'not valid YAML'),
+    ('r: 1e999\n', 'r: must be finite'),
+])
+def test_bad_profile_file_exits_2_naming_file_and_field(tmp_path, text, field):
+    path = tmp_path / 'mine.yaml'
+    path.write_text(text)
+    code, err = start_ik_node(f'profile:={path}')
+    assert code == 2, err
+    assert err.count('\n') == 1 and 'Traceback' not in err, err
+    assert str(path) in err and field in err, err
+
+
+def test_unknown_profile_name_exits_2():
+    code, err = start_ik_node('profile:=no_such_robot')
+    assert code == 2 and err.count('\n') == 1, err
+    assert 'no_such_robot' in err, err
+
+
+def test_parameter_out_of_range_exits_2():
+    code, err = start_ik_node('r:=-1.0')
+    assert code == 2 and err.count('\n') == 1, err
+    assert 'r' in err and 'out of range' in err, err
