@@ -104,3 +104,18 @@ def floats(value, path, size, low=-math.inf, high=math.inf):
     if not isinstance(value, (list, tuple)) or len(value) != size:
         raise InputError(path, f'expected {size} numbers, got {describe(value)}')
     return [number(v, f'{path}[{i}]', low, high) for i, v in enumerate(value)]
+
+
+def as_list(values):
+    """
+    Return ``values`` as a list with its items as given, to echo a refused input back.
+
+    ``None`` stays ``None`` and a scalar becomes a one-item list; nothing is converted, so a
+    value that is not a number survives for the message or document that names it.
+    """
+    if values is None:
+        return None
+    try:
+        return list(values)
+    except TypeError:
+        return [values]

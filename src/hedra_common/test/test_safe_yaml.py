@@ -175,3 +175,10 @@ def test_number_is_finite_in_range_or_one_error(value):
         assert str(exc).startswith('x: ') and len(str(exc)) < 200
     else:
         assert math.isfinite(result) and -1e6 <= result <= 1e6
+
+
+def test_as_list_echoes_a_refused_input_as_given():
+    assert fields.as_list(None) is None
+    assert fields.as_list(7) == [7]
+    assert fields.as_list((1, 'x', 10 ** 400)) == [1, 'x', 10 ** 400]
+    assert fields.as_list('ab') == ['a', 'b']  # a string is iterable: as list() reads it

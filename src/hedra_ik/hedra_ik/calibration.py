@@ -230,7 +230,8 @@ def newton_prediction(estimator, rest_lengths, previous):
             step = -dpotrs(old.chol, ev.gradient, lower=0)[0]
         else:
             step = -np.linalg.solve(old.hessian, ev.gradient)
-        rot, pos = fs._apply(old.rotations, old.positions, step)
+        # parameter steps are tiny: the trust-region clip of displace() never binds here
+        rot, pos = fs.displace(old, step)
         moved = fs.evaluate(rot, pos, passive, l0, hessian=False)
         out.append(LinearisedEquilibrium(pos[-1] + rot[-1][:, 2] * model.h,
                                          rot[-1] @ ee_local, moved.actuator_tensions))

@@ -15,6 +15,7 @@ import math
 import numbers
 import time
 
+from hedra_common.fields import as_list
 import numpy as np
 
 from hedra_ik import kinematics
@@ -51,7 +52,7 @@ class IKResult:
     @classmethod
     def invalid(cls, message, position, orientation, model, start_time, **extra):
         """Return the INVALID_GOAL result of a goal refused before solving (no solution)."""
-        result = cls('INVALID_GOAL', message, _as_list(position), _as_list(orientation), model,
+        result = cls('INVALID_GOAL', message, as_list(position), as_list(orientation), model,
                      time.perf_counter() - start_time)
         result.extra = dict(extra)
         return result
@@ -454,12 +455,3 @@ class IKSolver:
         fit = kinematics.PoseFit(config, not reasons, pos_err, ori_err, '; '.join(reasons))
         quat = kinematics.matrix_to_quat(wanted.ee_rotation)
         return self._finish(fit, wanted.ee_position.tolist(), quat.tolist(), start)
-
-
-def _as_list(values):
-    if values is None:
-        return None
-    try:
-        return list(values)
-    except TypeError:
-        return [values]

@@ -792,15 +792,6 @@ class UnderactuatedIK:
         return self._solve(target, start)
 
 
-def _as_list(values):
-    if values is None:
-        return None
-    try:
-        return [float(v) for v in values]
-    except (TypeError, ValueError, OverflowError):
-        return list(values) if hasattr(values, '__iter__') else [values]
-
-
 def _tilt_only(rot):
     """Return the swing part of ``rot`` (the rotation taking z to the rotated z)."""
     z = rot[:, 2]
