@@ -56,12 +56,15 @@ def strip(doc):
     return out
 
 
-def run_case(case, seed):
-    """Collect, fit, evaluate one case; return a dict of results."""
+def run_case(case, seed, bar):
+    """Collect, fit, evaluate one case; return a dict of results (two steps of ``bar``)."""
     perturb = 'per_cable' if case == 'per_cable' else 'representable'
+    bar.set_postfix_str(f'{case} seed {seed}: collect')  # outside the timed intervals
     t0 = time.perf_counter()
     doc = collect_simulated('prototype', perturb=perturb, seed=seed)
     collect_s = time.perf_counter() - t0
+    bar.update(1)
+    bar.set_postfix_str(f'{case} seed {seed}: fit')
     if case == 'position-only':
         doc = strip(doc)
     data = parse_data(doc, f'{case} seed {seed}')
@@ -69,6 +72,7 @@ def run_case(case, seed):
     cal = Calibrator('prototype', data)
     result = cal.fit()
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    bar.update(1)
     truth = doc['truth']
     _, nominal = cal.predict(np.zeros(len(cal.parameters)))
     _, fitted = cal.predict(result.z)
@@ -96,7 +100,11 @@ def main():
     print(f'# calibration bench {time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())} UTC, '
           f'{platform.machine()}, nproc {os.cpu_count()}, Python {platform.python_version()}, '
           f'load {os.getloadavg()[0]:.2f}')
-    runs = [run_case(case, seed) for case in args.cases for seed in args.seeds]
+    from tqdm import tqdm  # progress on stderr (collect and fit per run); tables on stdout
+    plan = [(case, seed) for case in args.cases for seed in args.seeds]
+    with tqdm(total=2 * len(plan), desc='calibration_bench', unit='step',
+              file=sys.stderr) as bar:
+        runs = [run_case(case, seed, bar) for case, seed in plan]
     print('\n| case | seed | held-out | nominal pos rms / max mm | fitted pos rms / max mm | '
           'ratio (rms) | nominal ori rms / max deg | fitted ori rms / max deg | ratio (rms) | '
           'fit wall s (CPU s) | evaluations |')
