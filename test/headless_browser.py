@@ -1,14 +1,13 @@
 """
 A real headless Chromium driven over the DevTools protocol, for the tests of web pages.
 
-:class:`HeadlessChromium` starts Debian's ``chromium`` with a fresh profile and no network
-services of its own, opens one page and takes PNG screenshots of it (``Page.navigate``,
+:class:`HeadlessChromium` starts Debian's ``chromium`` with a fresh user data directory and no
+network services of its own, opens one page and takes PNG screenshots of it (``Page.navigate``,
 ``Page.captureScreenshot``), speaking the protocol over a WebSocket (``websockets``).
 """
 
 import base64
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -38,9 +37,9 @@ class HeadlessChromium:
     def __init__(self, width=1200, height=900, timeout=60.0):
         """Start Chromium and connect to its first page."""
         from websockets.sync.client import connect
-        self.profile = tempfile.mkdtemp(prefix='hedra-chromium-')
+        self.user_data = tempfile.mkdtemp(prefix='hedra-chromium-')
         self.proc = subprocess.Popen(
-            [chromium_path()] + FLAGS + [f'--user-data-dir={self.profile}',
+            [chromium_path()] + FLAGS + [f'--user-data-dir={self.user_data}',
                                          f'--window-size={width},{height}',
                                          '--remote-debugging-port=0', 'about:blank'],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -103,7 +102,7 @@ class HeadlessChromium:
         return base64.b64decode(self.call('Page.captureScreenshot', format='png')['data'])
 
     def close(self):
-        """End Chromium and remove its profile."""
+        """End Chromium and remove its user data directory."""
         try:
             self.ws.close()
         except Exception:  # noqa: B902 - already gone
@@ -114,4 +113,4 @@ class HeadlessChromium:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        shutil.rmtree(self.profile, ignore_errors=True)
+        shutil.rmtree(self.user_data, ignore_errors=True)

@@ -1,7 +1,7 @@
 """
 hedra-bringup end to end on the mock board: start, serve a goal, stop cleanly.
 
-Starts ``hedra-bringup --hardware mock --profile prototype --enable`` as a process (it
+Starts ``hedra-bringup --hardware mock --config prototype --enable`` as a process (it
 starts ``hedra-mock-board`` as its child), publishes a bend goal on /hedra/goal_pose and
 watches /hedra/joint_states - the driver's reading of the mock board's encoders - until
 the actuators sit at the end of the path motion_node streamed; then SIGINT must stop it within a
@@ -9,10 +9,8 @@ few seconds with exit code 0 and no child left running.
 """
 
 import os
-import select
 import signal
 import subprocess
-import sys
 import time
 
 import pytest
@@ -21,6 +19,8 @@ rclpy = pytest.importorskip('rclpy')
 from hedra_bringup import bringup  # noqa: E402
 import hedra_bringup.graph  # noqa: E402,F401  (fails loudly when not built)
 from conftest import spin_until  # noqa: E402
+from graph_support import bend_goal, bringup_command, read_until  # noqa: E402
+from graph_support import run_mock_bringup  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from hedra_common.qos import COMMAND_QOS  # noqa: E402
 from hedra_msgs.msg import CableCommand  # noqa: E402
@@ -29,45 +29,6 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 FORCE_DENSITY = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'src',
                              'hedra_ik', 'config', 'prototype_force_density.yaml')
-
-
-def bringup_command():
-    """The installed console script when built, else the module."""
-    try:
-        from ament_index_python.packages import get_package_prefix
-        exe = os.path.join(get_package_prefix('hedra_bringup'), 'lib', 'hedra_bringup',
-                           'hedra-bringup')
-        if os.access(exe, os.X_OK):
-            return [exe]
-    except Exception:  # noqa: B902 - not installed: run from the source tree
-        pass
-    return [sys.executable, '-m', 'hedra_bringup.bringup']
-
-
-def read_until(proc, text, timeout):
-    """Return stdout up to a line containing ``text`` (AssertionError on timeout/exit)."""
-    deadline = time.monotonic() + timeout
-    seen = b''
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
-        if ready:
-            chunk = os.read(proc.stdout.fileno(), 4096)
-            if not chunk:
-                break
-            seen += chunk
-            if text.encode() in seen:
-                return seen.decode(errors='replace')
-        elif proc.poll() is not None:
-            break
-    raise AssertionError(f'no {text!r} within {timeout} s; output:\n{seen.decode()[-3000:]}')
-
-
-def run_mock_bringup(tmp_path, *extra):
-    """Start hedra-bringup on the mock board (prototype) with extra arguments."""
-    return subprocess.Popen(
-        bringup_command() + ['--hardware', 'mock', '--profile', 'prototype', '--log-dir',
-                             str(tmp_path)] + list(extra),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def children(pid):
@@ -86,27 +47,6 @@ def running(pid):
             return stream.read().rsplit(')', 1)[1].split()[0] != 'Z'
     except FileNotFoundError:
         return False
-
-
-def bend_goal(wind_in):
-    """
-    Return a PoseStamped the prototype can hold: actuator a1 wound in by ``wind_in`` m.
-
-    The prototype's IK is the underactuated one (passive cables as built), which calls a
-    pose OK only when three cables can reach it; the goal is the forward-statics
-    equilibrium of the reference rest lengths with a1 shortened (a bend).
-    """
-    from hedra_ik.kinematics import matrix_to_quat
-    from hedra_ik.underactuated import UnderactuatedIK
-    uik = UnderactuatedIK('prototype')
-    config = uik.equilibrium(uik.reference_l0 + [0.0, -wind_in, 0.0], uik.ik.reference.config)
-    msg = PoseStamped()
-    msg.header.frame_id = 'hedra_base'
-    p, q = config.ee_position, matrix_to_quat(config.ee_rotation)
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
-    (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
-     msg.pose.orientation.w) = (float(v) for v in q)
-    return msg
 
 
 def test_bringup_serves_a_goal_on_the_mock_board_and_stops_cleanly(ros, tmp_path):
@@ -169,10 +109,10 @@ def test_bringup_serves_a_goal_on_the_mock_board_and_stops_cleanly(ros, tmp_path
             proc.wait()
 
 
-def test_bringup_refuses_a_bad_profile_with_exit_code_2(tmp_path):
+def test_bringup_refuses_a_bad_config_with_exit_code_2(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('ik_node:\n  ros__parameters: {profile: paper_sim}\n')
-    proc = subprocess.run(bringup_command() + ['--hardware', 'mock', '--profile', str(bad)],
+    proc = subprocess.run(bringup_command() + ['--hardware', 'mock', '--config', str(bad)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert 'driver_node' in proc.stderr
@@ -180,7 +120,7 @@ def test_bringup_refuses_a_bad_profile_with_exit_code_2(tmp_path):
 
 def test_bringup_fails_with_exit_code_1_without_a_board(tmp_path):
     proc = subprocess.run(
-        bringup_command() + ['--hardware', 'real', '--profile', 'prototype', '--port',
+        bringup_command() + ['--hardware', 'real', '--config', 'prototype', '--port',
                              str(tmp_path / 'no_such_port')],
         capture_output=True, text=True, timeout=90)
     assert proc.returncode == 1, proc.stdout + proc.stderr

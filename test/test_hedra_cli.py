@@ -1,16 +1,17 @@
 """
 The ``hedra`` operator command over DDS against a running graph (hedra-bringup, mock board).
 
-One graph (``hedra-bringup --hardware mock --profile prototype``: ik_node, driver_node and
+One graph (``hedra-bringup --hardware mock --config prototype``: ik_node, driver_node and
 gripper_node; the mock board as its child) serves the module; every verb runs as its own
 process, as from a second terminal, on this test's ROS_DOMAIN_ID.  ``hedra move`` runs
 against a small MoveTo server written here.
 """
 
 import os
+import pty
+import select
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -18,20 +19,8 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 import hedra_bringup.graph  # noqa: E402,F401  (fails loudly when not built)
-from test_bringup_mock import read_until, run_mock_bringup  # noqa: E402
-
-
-def hedra_command():
-    """The installed ``hedra`` console script when built, else the module."""
-    try:
-        from ament_index_python.packages import get_package_prefix
-        exe = os.path.join(get_package_prefix('hedra_bringup'), 'lib', 'hedra_bringup',
-                           'hedra')
-        if os.access(exe, os.X_OK):
-            return [exe]
-    except Exception:  # noqa: B902 - not installed: run from the source tree
-        pass
-    return [sys.executable, '-m', 'hedra_bringup.hedra_cli']
+from graph_support import bend_goal, hedra_command, read_until  # noqa: E402
+from graph_support import run_mock_bringup  # noqa: E402
 
 
 def hedra(*args, timeout=60, domain=None):
@@ -53,10 +42,18 @@ def one_line(text):
     return lines[0]
 
 
+LOADED_LINK = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
+
+
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory):
     """A running hedra-bringup on the mock board (motors disabled)."""
-    proc = run_mock_bringup(tmp_path_factory.mktemp('hedra_cli'))
+    # The driver's reply timeout and the board's watchdog for a busy test machine (the
+    # config's 40 ms and 250 ms are a real USB board's): with both cores taken, the enabled
+    # board once stopped on its watchdog and the driver latched FAULT for the tests after.
+    proc = run_mock_bringup(tmp_path_factory.mktemp('hedra_cli'),
+                            *[a for k, v in LOADED_LINK.items()
+                              for a in ('--set', f'driver_node.{k}={v}')])
     try:
         read_until(proc, 'hedra-bringup: running', 90.0)
         yield proc
@@ -138,6 +135,110 @@ def test_status_into_a_closed_pipe_stops_quietly(graph):
     proc.stdout.close()  # every write now fails with EPIPE
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0 and 'Traceback' not in err, err
+
+
+CLEAR = '\x1b[H\x1b[2J'  # what the live table writes before each redraw
+
+
+class LiveStatus:
+    """``hedra status`` in a real pseudo-terminal: its own session, the pty its terminal."""
+
+    def __init__(self):
+        self.pid, self.fd = pty.fork()
+        if self.pid == 0:  # the child: exec at once (no Python code of the test runs here)
+            cmd = hedra_command() + ['status', '--timeout', '30']
+            os.execvpe(cmd[0], cmd, dict(os.environ, TERM='xterm'))
+        self.text = ''
+        self.status = None
+
+    def read(self, timeout=0.2):
+        """Read what the terminal shows (reading also keeps the child from blocking)."""
+        ready, _, _ = select.select([self.fd], [], [], timeout)
+        if ready:
+            try:
+                self.text += os.read(self.fd, 65536).decode(errors='replace')
+            except OSError:  # EIO: the child closed the terminal
+                return False
+        return True
+
+    def frames(self):
+        """Return the complete tables drawn so far (the last one may still be arriving)."""
+        return [f.replace('\r\n', '\n') for f in self.text.split(CLEAR)[1:-1]]
+
+    def wait_for(self, predicate, timeout, what):
+        """Read until ``predicate(frames)``; AssertionError naming ``what`` on timeout."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate(self.frames()):
+                return self.frames()
+            if not self.read() or self.exited():
+                break
+        raise AssertionError(f'live status: no {what} within {timeout} s; terminal showed:\n'
+                             f'{self.text[-3000:]}')
+
+    def exited(self):
+        """Return True once the child has exited (its status in ``self.status``)."""
+        if self.status is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.status = status
+        return self.status is not None
+
+    def close(self):
+        """Kill the child if it is still running; close the terminal."""
+        if not self.exited():
+            os.kill(self.pid, signal.SIGKILL)
+            os.waitpid(self.pid, 0)
+        os.close(self.fd)
+
+
+def motors_enabled(frame):
+    """Return the 'enabled' column of a0..a2 in one drawn table."""
+    return [row.split()[1] for row in frame.splitlines() if row.split()[:1] in
+            (['a0'], ['a1'], ['a2'])]
+
+
+def test_status_live_table_redraws_in_a_terminal_and_ctrl_c_ends_it(graph):
+    live = LiveStatus()
+    try:
+        # Redrawn in place as statuses come: several complete tables of the idle board.
+        frames = live.wait_for(lambda f: len(f) >= 3, 60.0, 'three redraws')
+        for frame in frames[:3]:
+            assert '/hedra/board_status (Ctrl-C ends)' in frame, frame
+            assert 'link CONNECTED' in frame and 'state IDLE' in frame, frame
+            assert motors_enabled(frame) == ['no', 'no', 'no'], frame
+        # At most 5 redraws a second although the driver publishes at 50 Hz (a busy machine
+        # only draws fewer): count them over 3 s of the terminal's own clock.
+        seen, start = len(live.frames()), time.monotonic()
+        while time.monotonic() - start < 3.0:
+            live.read()
+        drawn = len(live.frames()) - seen
+        assert 1 <= drawn <= 3.0 / 0.2 + 2, f'{drawn} redraws in 3 s'
+        # A change on the graph shows in a later table, and so does its undoing.
+        out = hedra('estop')
+        assert out.returncode == 0, out.stderr
+        live.wait_for(lambda f: any('state ESTOP' in x and 'e-stop' in x for x in f), 30.0,
+                      'ESTOP table')
+        for args in (('estop', '--release'), ('clear-fault',)):
+            out = hedra(*args)
+            assert out.returncode == 0, (args, out.stderr)
+        seen = len(live.frames())
+        live.wait_for(lambda f: any('state IDLE' in x for x in f[seen:]), 30.0,
+                      'IDLE table after clear-fault')
+        # Ctrl-C typed on the terminal: SIGINT from the line discipline, a clean exit 0.
+        os.write(live.fd, b'\x03')
+        deadline = time.monotonic() + 30.0
+        while not live.exited() and time.monotonic() < deadline:
+            live.read()
+        assert live.exited(), f'still running 30 s after Ctrl-C:\n{live.text[-2000:]}'
+        while select.select([live.fd], [], [], 0.0)[0] and live.read(0.0):
+            pass  # whatever it wrote on the way out
+        assert os.WIFEXITED(live.status) and os.WEXITSTATUS(live.status) == 0, live.status
+        tail = live.text.split(CLEAR)[-1]
+        assert 'Traceback' not in live.text and 'Error' not in tail, tail[-2000:]
+    finally:
+        live.close()
+    assert 'state IDLE' in status_once()  # the graph as the next test expects it
 
 
 def test_enable_estop_release_clear_fault_home_disable(graph):
@@ -277,7 +378,6 @@ def test_record_writes_an_mcap_that_an_independent_reader_opens(graph, ros, tmp_
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     from hedra_common.qos import COMMAND_QOS
-    from test_bringup_mock import bend_goal
 
     context, executor = ros
     path = tmp_path / 'run.mcap'

@@ -22,8 +22,7 @@ pytest.importorskip('rclpy')
 import rclpy  # noqa: E402
 from conftest import spin_until  # noqa: E402
 from headless_browser import chromium_path, HeadlessChromium  # noqa: E402
-from test_bringup_mock import read_until  # noqa: E402
-from test_hedra_cli import hedra_command  # noqa: E402
+from graph_support import bend_goal, hedra_command, read_until  # noqa: E402
 
 pytestmark = pytest.mark.skipif(chromium_path() is None,
                                 reason='no chromium (Debian package; scripts/apt_deps.sh '
@@ -50,23 +49,6 @@ def red_pixels(png):
     r, g, b = image[..., 0], image[..., 1], image[..., 2]
     mask = (r > 140) & (g < 110) & (b < 110) & (r - g > 60)
     return np.argwhere(mask), image
-
-
-def bend(wind_in, actuator):
-    from geometry_msgs.msg import PoseStamped
-    from hedra_ik.kinematics import matrix_to_quat
-    from hedra_ik.underactuated import UnderactuatedIK
-    uik = UnderactuatedIK('prototype')
-    delta = [0.0, 0.0, 0.0]
-    delta[actuator] = -wind_in
-    config = uik.equilibrium(uik.reference_l0 + delta, uik.ik.reference.config)
-    msg = PoseStamped()
-    msg.header.frame_id = 'hedra_base'
-    p, q = config.ee_position, matrix_to_quat(config.ee_rotation)
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in p)
-    (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
-     msg.pose.orientation.w) = (float(v) for v in q)
-    return msg
 
 
 def test_view_shows_the_robot_in_headless_chromium_and_follows_a_pose(ros, tmp_path):
@@ -103,7 +85,7 @@ def test_view_shows_the_robot_in_headless_chromium_and_follows_a_pose(ros, tmp_p
             assert markers and markers[-1].markers, 'ik_node published no markers'
 
         browser = HeadlessChromium(1200, 900)
-        send(bend(0.012, 0))
+        send(bend_goal(0.012, 0))
         browser.open(f'http://127.0.0.1:{port}/')
 
         def robot_drawn():
@@ -122,7 +104,7 @@ def test_view_shows_the_robot_in_headless_chromium_and_follows_a_pose(ros, tmp_p
         assert background.min() > 200 or background.max() < 60  # a plain light/dark page
         assert len(first) > 10_000  # a real PNG, not an empty frame
 
-        send(bend(0.012, 1))  # bend toward another actuator: the bars must move
+        send(bend_goal(0.012, 1))  # bend toward another actuator: the bars must move
         moved = None
         deadline = time.monotonic() + 60
         mask_a = {tuple(p) for p in red_a}

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 import hedra_bringup.graph  # noqa: E402,F401  (fails loudly when not built)
-from test_bringup_mock import read_until, run_mock_bringup  # noqa: E402
+from graph_support import read_until, run_mock_bringup  # noqa: E402
 
 
 def test_bringup_record_writes_every_hedra_topic_until_stopped(tmp_path):

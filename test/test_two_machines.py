@@ -22,7 +22,7 @@ import textwrap
 import pytest
 
 pytest.importorskip('rclpy')
-from test_hedra_cli import hedra_command  # noqa: E402
+from graph_support import hedra_command  # noqa: E402
 
 SUFFIX = str(os.getpid())
 WS, ROBOT = f'hedra_ws_{SUFFIX}', f'hedra_robot_{SUFFIX}'
@@ -162,17 +162,17 @@ def test_a_goal_on_the_workstation_moves_the_board_on_the_robot(namespaces, tmp_
         line = board.stdout.readline()
         match = re.match(r'PTY (\S+)', line)
         assert match, f'mock board printed {line!r}'
-        profile = config('prototype.yaml')
+        params = config('prototype.yaml')  # the bringup config as a ROS parameters file
         procs.append(in_ns(robot, [
-            executable('hedra_driver', 'driver_node'), '--ros-args', '--params-file', profile,
+            executable('hedra_driver', 'driver_node'), '--ros-args', '--params-file', params,
             '-p', f'port:={match.group(1)}', '-p', 'autostart:=true',
             '-p', f'calibration_file:={config("prototype_calibration.yaml")}'],
             stdout=subprocess.DEVNULL, stderr=open(tmp_path / 'driver.log', 'w')))
         procs.append(in_ns(ws, [executable('hedra_ik', 'estimate_node'), '--ros-args',
-                                '--params-file', profile], stdout=subprocess.DEVNULL,
+                                '--params-file', params], stdout=subprocess.DEVNULL,
                            stderr=open(tmp_path / 'estimate.log', 'w')))
         procs.append(in_ns(ws, [executable('hedra_ik', 'motion_node'), '--ros-args',
-                                '--params-file', profile, '-p',
+                                '--params-file', params, '-p',
                                 f'calibration_file:={config("prototype_calibration.yaml")}'],
                            stdout=subprocess.DEVNULL, stderr=open(tmp_path / 'motion.log', 'w')))
 

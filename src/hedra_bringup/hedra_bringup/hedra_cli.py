@@ -18,6 +18,9 @@ import time
 from hedra_bringup import console
 from hedra_bringup.console import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 
+LIVE_PERIOD = 0.2   # s between redraws of hedra status on a terminal
+PIPED_PERIOD = 1.0  # s between tables of hedra status into a pipe or file
+
 
 class Failed(Exception):
     """A verb failed: the message is the one line printed after ``hedra VERB:``."""
@@ -142,17 +145,20 @@ def status(args):
             print(console.status_table(latest[-1]))
             return
         live = sys.stdout.isatty()
-        shown = None
+        # The driver publishes at 50 Hz: a terminal redraws at most 5 times a second, a pipe
+        # gets one table a second (the newest status each time; none while nothing is new).
+        period = LIVE_PERIOD if live else PIPED_PERIOD
+        shown, drawn = None, -math.inf
         while True:
             msg = latest[-1]
-            if msg is not shown:
+            del latest[:-1]
+            if msg is not shown and time.monotonic() - drawn >= period:
                 if live:
                     sys.stdout.write('\x1b[H\x1b[2J')  # home, clear: redraw in place
                 stamp = time.strftime('%H:%M:%S')
                 print(f'{stamp}  /hedra/board_status (Ctrl-C ends)\n'
                       f'{console.status_table(msg)}\n', flush=True)
-                shown = msg
-                del latest[:-1]
+                shown, drawn = msg, time.monotonic()
             session.executor.spin_once(timeout_sec=0.25 if live else 1.0)
     except KeyboardInterrupt:
         pass
