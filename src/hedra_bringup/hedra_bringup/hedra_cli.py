@@ -12,6 +12,7 @@ not answer or what was refused, 2 for a bad command line.  The text it prints is
 import importlib
 import math
 import os
+import signal
 import sys
 import time
 
@@ -41,18 +42,35 @@ class Session:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
         self.rclpy = rclpy
         self.context = Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        # Ctrl-C is noted here and raised as KeyboardInterrupt between spins: raised inside
+        # rclpy's message conversion it came out as a RuntimeError traceback (exit 1).
+        self._interrupted = False
+        self._sigint = signal.signal(signal.SIGINT, self._on_sigint)
         self.node = rclpy.create_node(f'hedra_cli_{os.getpid()}', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+
+    def _on_sigint(self, signum, frame):
+        if self._interrupted:  # a second Ctrl-C before the next spin: at once
+            raise KeyboardInterrupt
+        self._interrupted = True
+
+    def spin_once(self, timeout):
+        """Spin once (at most ``timeout`` s); KeyboardInterrupt once after a Ctrl-C."""
+        self.executor.spin_once(timeout_sec=timeout)
+        if self._interrupted:
+            self._interrupted = False
+            raise KeyboardInterrupt
 
     def spin_until(self, predicate, timeout):
         """Spin until ``predicate()`` is true or ``timeout`` s pass; return ``predicate()``."""
         deadline = time.monotonic() + timeout
         while not predicate() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+            self.spin_once(0.05)
         return predicate()
 
     def call(self, service_type, name, request, timeout):
@@ -70,6 +88,7 @@ class Session:
         self.executor.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
+        signal.signal(signal.SIGINT, self._sigint)
 
 
 def driver_service(args):
@@ -159,7 +178,7 @@ def status(args):
                 print(f'{stamp}  /hedra/board_status (Ctrl-C ends)\n'
                       f'{console.status_table(msg)}\n', flush=True)
                 shown, drawn = msg, time.monotonic()
-            session.executor.spin_once(timeout_sec=0.25 if live else 1.0)
+            session.spin_once(0.25 if live else 1.0)
     except KeyboardInterrupt:
         pass
     finally:
@@ -206,7 +225,7 @@ def echo(args):
 
         session.node.create_subscription(kind, topic, show, qos)
         while not count or len(seen) < count:
-            session.executor.spin_once(timeout_sec=0.25)
+            session.spin_once(0.25)
     except KeyboardInterrupt:
         pass
     finally:
@@ -262,7 +281,7 @@ def move(args):
         result_future = handle.get_result_async()
         try:
             while not result_future.done():
-                session.executor.spin_once(timeout_sec=0.1)
+                session.spin_once(0.1)
         except KeyboardInterrupt:
             cancel = handle.cancel_goal_async()
             session.spin_until(cancel.done, 5.0)

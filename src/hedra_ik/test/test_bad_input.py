@@ -142,9 +142,13 @@ def test_wrong_shape_of_goal_is_invalid_goal(solver, position):
 
 
 def finite_number(value):
+    """Tell whether a goal number is a finite float (1e308 is; an int beyond floats is not)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
-    return abs(value) < 1e308 and math.isfinite(value)
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
 
 
 goal_numbers = st.one_of(st.floats(), st.integers(), st.just(HUGE), st.booleans(),
@@ -157,6 +161,7 @@ goal_numbers = st.one_of(st.floats(), st.integers(), st.just(HUGE), st.booleans(
 @example(pos=[0, 0, HUGE], quat=[0, 0, 0, 1])   # shrunk: OverflowError in solve_pose
 @example(pos=[0, 0, 0.7], quat=[0, 0, 0, HUGE])  # shrunk: OverflowError in the quaternion
 @example(pos=['0', '0', '0.7'], quat=[0, 0, 0, 1])  # shrunk: strings were accepted
+@example(pos=[0.0, 0.0, 1e308], quat=[0, 0, 0, 1])  # finite: UNREACHABLE, not INVALID_GOAL
 def test_any_goal_gives_a_code_and_a_json_document(solver, pos, quat):
     valid = len(pos) == 3 and all(finite_number(v) for v in pos)
     for result in (solver.solve_pose(pos, quat), solver.solve_position(pos)):
