@@ -95,6 +95,31 @@ class FirmwareRig:
         assert predicate(), f'{what} not reached within {timeout} s (driver ' \
                             f'{self.node.safety.state}: {self.node.safety.reason})'
 
+    def spin_board_time(self, predicate, board_seconds, what, wall_cap=60.0):
+        """
+        Spin until ``predicate()``; fail once the firmware's own clock ran ``board_seconds``.
+
+        simavr is paced to the wall clock but falls behind it on a busy machine: a motion
+        that takes the firmware 0.3 s may take seconds of wall time, so the bound is in
+        board time (STATUS uptime, across a reset too), with ``wall_cap`` s as the last resort.
+        """
+        deadline = time.monotonic() + wall_cap
+        ran_ms, last = 0, None
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            st = self.status()
+            if st is not None:
+                if last is not None:  # a reset restarts uptime at 0
+                    ran_ms += st.uptime_ms - last if st.uptime_ms >= last else st.uptime_ms
+                last = st.uptime_ms
+                if ran_ms > board_seconds * 1000:
+                    break
+            self.executor.spin_once(timeout_sec=0.005)
+        assert predicate(), f'{what} not reached within {board_seconds} s of board time ' \
+                            f'({ran_ms} ms ran; driver {self.node.safety.state}: ' \
+                            f'{self.node.safety.reason})'
+
     def spin_for(self, seconds):
         """Spin for ``seconds``."""
         deadline = time.monotonic() + seconds
@@ -153,10 +178,10 @@ class FirmwareRig:
         assert res.success, res.message
 
     def track(self, sequence, timeout=5.0):
-        """Command each set of lengths in turn and wait until the firmware is there."""
+        """Command each set of lengths in turn; wait (``timeout`` s of board time) for each."""
         for lengths in sequence:
             self.cable(lengths)
-            self.spin_until(lambda: self.at(lengths), timeout, f'targets {lengths}')
+            self.spin_board_time(lambda: self.at(lengths), timeout, f'targets {lengths}')
 
 
 @pytest.fixture
