@@ -15,12 +15,14 @@ shutdown, a one-line refusal when the node cannot be built, and a clean end.
 """
 
 import os
+import signal
 import sys
 import threading
 import time
 from typing import Callable, Optional, Tuple
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException,
                              MultiThreadedExecutor, ShutdownException, SingleThreadedExecutor,
                              TimeoutException)
@@ -124,12 +126,16 @@ def run_node(name: str, node_factory: Callable, executor_factory: Callable = mak
     ``HEDRA_EXECUTOR``: ``NAME: ...`` on stderr, exit 2), ``node_factory()`` (one of
     ``refusals`` from it, e.g. a bad profile: ``NAME: refusing to start: ...``, exit 1, or
     exit 2 for one of ``bad_input``, the bad file or parameter every CLI exits 2 for; the
-    same exceptions raised later are bugs and propagate), then :func:`spin` for the
-    single-threaded kinds or the executor's own ``spin()`` (HandOverExecutor).  Ctrl-C and
-    an external shutdown end it quietly; the executor, the node and rclpy are shut down in
-    every case.
+    same exceptions raised later are bugs and propagate), then :func:`spin` until SIGINT,
+    SIGTERM or an external shutdown, which end it quietly; the executor, the node and rclpy
+    are shut down in every case.
     """
-    rclpy.init(args=args)
+    # No rclpy signal handler: it raises KeyboardInterrupt inside whatever callback runs
+    # (the EventsExecutor logs '[FATAL] Exception in timers callback') or shuts the context
+    # down under it. Until the node exists Ctrl-C interrupts as usual (a planner child may
+    # take seconds to start); from then on SIGINT and SIGTERM only end the spin.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
     try:
         executor = executor_factory()
     except ValueError as exc:
@@ -140,10 +146,9 @@ def run_node(name: str, node_factory: Callable, executor_factory: Callable = mak
     try:
         node = node_factory()
         executor.add_node(node)
-        if isinstance(executor, MultiThreadedExecutor):
-            executor.spin()
-        else:
-            spin(executor)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except tuple(bad_input) + tuple(refusals) as exc:

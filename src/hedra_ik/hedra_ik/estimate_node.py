@@ -24,18 +24,17 @@ Parameters: ``profile`` (built-in name or YAML path; default ``prototype``),
 ``branch_residual`` (N, 0 = off), ``branch_time`` (s), ``still_speed`` (m/s).
 """
 
-import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from hedra_common.executors import run_node
 from hedra_ik.ik_node import pose_msg, markers_from_result
 from hedra_ik.pose_estimate import PoseEstimator
 from hedra_ik.solver import BASE_FRAME
@@ -166,23 +165,9 @@ class EstimateNode(Node):
 
 
 def main(args=None):
-    """Run the node until shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EstimateNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, RuntimeError) as exc:
-        if node is not None:
-            raise
-        print(f'estimate_node: refusing to start: {exc}', file=sys.stderr)
-        raise SystemExit(1)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the node until shutdown (a bad profile or parameter: one line, exit 2)."""
+    run_node('estimate_node', EstimateNode, refusals=(RuntimeError,),
+             bad_input=(ValueError, ParameterException), args=args)
 
 
 if __name__ == '__main__':

@@ -31,6 +31,7 @@ from hedra_msgs.msg import BoardStatus, CableCommand
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -533,7 +534,8 @@ def main(args=None):
     hedra_common's HandOverExecutor (rclpy's MultiThreadedExecutor busy-waits handing out).
     """
     run_node('motion_node', MotionNode, lambda: HandOverExecutor(num_threads=4),
-             refusals=(ValueError, RuntimeError, OSError), args=args)
+             refusals=(RuntimeError, OSError), bad_input=(ValueError, ParameterException),
+             args=args)
 
 
 if __name__ == '__main__':

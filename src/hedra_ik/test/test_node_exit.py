@@ -1,4 +1,4 @@
-"""ik_node started on a bad profile file or parameter: exit 2 with one line, no traceback."""
+"""A node started on a bad profile file or parameter: exit 2 with one line, no traceback."""
 
 import os
 import subprocess
@@ -7,9 +7,9 @@ import sys
 import pytest
 
 
-def start_ik_node(*parameters):
-    """Run ``ik_node`` as its own process with ``-p`` parameters; return (code, stderr)."""
-    cmd = [sys.executable, '-m', 'hedra_ik.ik_node', '--ros-args']
+def start_ik_node(*parameters, node='ik_node'):
+    """Run ``node`` as its own process with ``-p`` parameters; return (code, stderr)."""
+    cmd = [sys.executable, '-m', f'hedra_ik.{node}', '--ros-args']
     for parameter in parameters:
         cmd += ['-p', parameter]
     # A refused start happens before the node spins: generous bound for a loaded machine.
@@ -42,3 +42,15 @@ def test_parameter_out_of_range_exits_2():
     code, err = start_ik_node('r:=-1.0')
     assert code == 2 and err.count('\n') == 1, err
     assert 'r' in err and 'out of range' in err, err
+
+
+@pytest.mark.parametrize('node', ['motion_node', 'estimate_node'])
+def test_the_other_ik_nodes_exit_2_on_a_bad_profile(tmp_path, node):
+    path = tmp_path / 'mine.yaml'
+    path.write_text('r: 1e999\n')
+    code, err = start_ik_node(f'profile:={path}', node=node)
+    assert code == 2, err
+    assert err.count('\n') == 1 and 'Traceback' not in err, err
+    assert str(path) in err and 'r: must be finite' in err, err
+    code, err = start_ik_node('profile:=no_such_robot', node=node)
+    assert code == 2 and err.count('\n') == 1 and 'no_such_robot' in err, err
