@@ -46,9 +46,9 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 def build_parser():
     """Return the command line of ``hedra-bringup``."""
     ap = argparse.ArgumentParser(prog='hedra-bringup', description=help_text(__doc__))
-    ap.add_argument('--config', default='paper_sim',
-                    help='bringup config: paper_sim (default), prototype or a parameters '
-                         'YAML path')
+    ap.add_argument('--config', default='prototype',
+                    help='bringup config: prototype (default: the three-motor robot), '
+                         'paper_sim or a parameters YAML path')
     # The flag's old name: refused in one line that names the new one (see main).
     ap.add_argument('--profile', dest='old_config_flag', default=None, help=argparse.SUPPRESS)
     ap.add_argument('--hardware', default='sim', choices=HARDWARE,

@@ -102,7 +102,7 @@ class GraphError(RuntimeError):
 class HedraGraph:
     """The HEDRA nodes (+ a board child process) in one process."""
 
-    def __init__(self, config='paper_sim', hardware='sim', port=None, baud=None,
+    def __init__(self, config='prototype', hardware='sim', port=None, baud=None,
                  enable=False, board_args=(), log_dir=None, threads=6, extra_nodes=(),
                  executor='events', overrides=None):
         """

@@ -35,7 +35,7 @@ from lifecycle_msgs.msg import Transition
 import yaml
 
 ARGUMENTS = (
-    ('config', 'paper_sim', 'bringup config: paper_sim or prototype (config/<name>.yaml), or '
+    ('config', 'prototype', 'bringup config: prototype or paper_sim (config/<name>.yaml), or '
                             'a parameters YAML path'),
     ('hardware', 'sim', 'real (the board on port), mock (hedra-mock-board) or sim (MuJoCo)'),
     ('port', '', 'serial device (empty: the config port for real, /tmp/hedra_board for '
