@@ -283,7 +283,7 @@ def role_graph(args):
     """
     One-process deployment: HedraGraph as ``hedra-bringup --hardware mock`` builds it.
 
-    The bringup profile ``prototype`` with its calibration and the mock board as a child
+    The bringup config ``prototype`` with its calibration and the mock board as a child
     process, on the ``--graph-executor``; the motion and driver hooks are installed before
     the executors spin.  Writes the driver's record to ``--out`` and motion_node's to
     ``--motion-out``.

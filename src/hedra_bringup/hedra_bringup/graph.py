@@ -65,7 +65,10 @@ def _collect_handlers(executor, timeout=2.0):
     its next spin. Once :meth:`HedraGraph.stop` has destroyed the nodes, a handler that was
     still queued raises InvalidHandle, and nobody retrieves it: rclpy then prints "The
     following exception was never retrieved" when the interpreter exits. That one is
-    expected on the way out; anything else a handler raised is reported.
+    expected on the way out, and so is rclpy's own race of a future completing in a handler
+    after the executor shut down (its done callbacks go through ``create_task``, which
+    triggers the destroyed guard condition: "'NoneType' object has no attribute
+    'trigger'"); anything else a handler raised is reported.
     """
     handlers = list(getattr(executor, '_futures', ()))
     deadline = time.monotonic() + timeout
@@ -74,9 +77,15 @@ def _collect_handlers(executor, timeout=2.0):
     for handler in handlers:
         if handler.done():
             exc = handler.exception()  # marks it retrieved
-            if exc is not None and not isinstance(exc, InvalidHandle):
+            if exc is not None and not isinstance(exc, InvalidHandle) and \
+                    not _shutdown_race(exc):
                 print(f'hedra graph: a callback failed while stopping: '
                       f'{type(exc).__name__}: {exc}', file=sys.stderr)
+
+
+def _shutdown_race(exc):
+    return isinstance(exc, AttributeError) and \
+        str(exc) == "'NoneType' object has no attribute 'trigger'"
 
 
 def _check_node_files(parameters, calibration_file):

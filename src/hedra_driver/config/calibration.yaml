@@ -72,7 +72,7 @@ actuators:
     free_current: 0.05
     max_current: 1.5
   gripper:
-    # Gripper cable on a 5 mm spool (hedra_gripper profile): counts 0 = fully open, the
+    # Gripper cable on a 5 mm spool (hedra_gripper geometry): counts 0 = fully open, the
     # rest length is the free cable length, 20 mm of pull closes the jaws.
     motor: 3
     command: actuator
