@@ -59,9 +59,10 @@ def read_until(proc, text, timeout):
 
 def run_mock_bringup(tmp_path, *extra):
     """Start hedra-bringup on the mock board (config prototype) with extra arguments."""
+    # A log folder that does not exist yet: hedra-bringup makes it.
     return subprocess.Popen(
         bringup_command() + ['--hardware', 'mock', '--config', 'prototype', '--log-dir',
-                             str(tmp_path)] + list(extra),
+                             str(tmp_path / 'logs' / 'board')] + list(extra),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
 
 

@@ -46,7 +46,7 @@ LOADED_LINK = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
 
 
 @pytest.fixture(scope='module')
-def graph(tmp_path_factory):
+def bringup(tmp_path_factory):
     """A running hedra-bringup on the mock board (motors disabled)."""
     # The driver's reply timeout and the board's watchdog for a busy test machine (the
     # config's 40 ms and 250 ms are a real USB board's): with both cores taken, the enabled
@@ -65,6 +65,16 @@ def graph(tmp_path_factory):
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
+
+
+@pytest.fixture
+def graph(bringup):
+    """The module's graph, left as the next test expects it: e-stop released, IDLE."""
+    yield bringup
+    # One failed test must not fail the others for it (a latched e-stop refuses enable).
+    if 'state IDLE' not in hedra('status', '--once', '--timeout', 20).stdout:
+        for args in (('estop', '--release'), ('clear-fault',), ('disable',)):
+            hedra(*args)
 
 
 def status_once():
@@ -281,6 +291,63 @@ def test_echo_prints_messages_of_a_topic_found_on_the_graph(graph):
     assert out.returncode == 0, out.stderr
     assert out.stdout.count('\n---') == 2
     assert 'name:' in out.stdout and 'a0' in out.stdout and 'position:' in out.stdout
+
+
+# --------------------------------------------------------------- a lost e-stop message
+
+
+class EstopPeer:
+    """A driver stand-in: BoardStatus at 20 Hz; ignores the first /hedra/estop it gets."""
+
+    def __init__(self):
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from hedra_common.qos import ESTOP_QOS
+        from hedra_msgs.msg import BoardStatus
+        from std_msgs.msg import Bool
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=PEER_DOMAIN)
+        self.node = rclpy.create_node('estop_peer', context=self.context)
+        self.received, self.pressed = [], False
+        self.node.create_subscription(Bool, '/hedra/estop', self.on_estop, ESTOP_QOS)
+        pub = self.node.create_publisher(BoardStatus, '/hedra/board_status', 10)
+
+        def publish():
+            msg = BoardStatus(link_state=BoardStatus.LINK_CONNECTED)
+            msg.driver_state = 'ESTOP' if self.pressed else 'IDLE'
+            msg.fault_reason = 'e-stop pressed' if self.pressed else ''
+            pub.publish(msg)
+        self.node.create_timer(0.05, publish)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def on_estop(self, msg):
+        self.received.append(msg.data)
+        if len(self.received) > 1:  # the first one is lost on the way
+            self.pressed = msg.data
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def test_estop_is_published_again_until_the_driver_shows_it():
+    # A volatile message can be lost for good (a reader that matched the writer late): the
+    # e-stop is a level, so hedra estop repeats it until a board status shows it.
+    peer = EstopPeer()
+    try:
+        out = hedra('estop', '--timeout', 30, domain=PEER_DOMAIN)
+        assert out.returncode == 0, out.stderr
+        assert 'driver ESTOP' in out.stdout
+        assert peer.pressed and peer.received[:2] == [True, True], peer.received
+        out = hedra('estop', '--release', '--timeout', 30, domain=PEER_DOMAIN)
+        assert out.returncode == 0, out.stderr
+        assert not peer.pressed and peer.received[-1] is False, peer.received
+    finally:
+        peer.close()
 
 
 # --------------------------------------------------------------- move

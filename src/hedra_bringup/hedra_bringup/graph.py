@@ -191,6 +191,7 @@ class HedraGraph:
             # of 45 cables at 2 Hz (the bringup's rate; hedra-sim-board's default is 10 Hz).
             args = ['--profile', self.profile_name, '--calibration', self.calibration_file,
                     '--baud', self.baud, '--loop-hz', 250, '--ros', '--marker-rate', 2]
+        os.makedirs(self.log_dir, exist_ok=True)  # --log-dir names a folder to write in
         self.board = BoardProcess(self.hardware, args + self.board_args,
                                   log_path=os.path.join(self.log_dir, 'board.log'),
                                   start_timeout=120.0)

@@ -21,6 +21,7 @@ from hedra_bringup.console import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 
 LIVE_PERIOD = 0.2   # s between redraws of hedra status on a terminal
 PIPED_PERIOD = 1.0  # s between tables of hedra status into a pipe or file
+ESTOP_REPEAT = 0.5  # s between publications of the e-stop until the driver shows it
 
 
 class Failed(Exception):
@@ -124,21 +125,23 @@ def estop(args):
         if not session.spin_until(lambda: pub.get_subscription_count() > 0, args.timeout):
             raise Failed(f'no driver subscribed to /hedra/estop within {args.timeout:g} s: '
                          f'{hint()}')
-        statuses.clear()
-        pub.publish(Bool(data=not args.release))
-        # A reliable message still in this writer's queue dies with the process: wait for
-        # the driver's acknowledgement, then for a status that shows the new state (the
-        # driver names a pressed e-stop in fault_reason; a release leaves the latch, which
-        # clear-fault removes).
-        from rclpy.duration import Duration
-        pub.wait_for_all_acked(Duration(seconds=args.timeout))
         if args.release:
             def confirmed():
                 return any('e-stop pressed' not in s.fault_reason for s in statuses)
         else:
             def confirmed():
-                return any(s.driver_state == 'ESTOP' for s in statuses)
-        if not session.spin_until(confirmed, args.timeout):
+                return any(s.driver_state == 'ESTOP' and 'e-stop pressed' in s.fault_reason
+                           for s in statuses)
+        # The button is a level, not an event: published again until a status shows it.
+        # One message can be lost for good: the subscription counted above may be another
+        # node's (motion_node, gripper_node listen too) while the driver's reader has not
+        # matched this writer yet, and a volatile sample never reaches a late reader.
+        statuses.clear()
+        deadline = time.monotonic() + args.timeout
+        while not confirmed() and time.monotonic() < deadline:
+            pub.publish(Bool(data=not args.release))
+            session.spin_until(confirmed, min(ESTOP_REPEAT, deadline - time.monotonic()))
+        if not confirmed():
             raise Failed('published, but no board status confirmed it within '
                          f'{args.timeout:g} s')
         state = statuses[-1].driver_state
