@@ -522,3 +522,29 @@ def test_record_writes_an_mcap_that_an_independent_reader_opens(graph, ros, tmp_
     assert list(joints.name)[:3] == ['a0', 'a1', 'a2'] and len(joints.position) >= 3
     markers = decoded['/hedra/ik_markers'][-1][2]
     assert markers.markers and any(len(m.points) > 0 for m in markers.markers)
+
+
+def test_record_stopped_by_sigterm_closes_a_whole_bag(graph, tmp_path):
+    # systemd, `timeout` and a launch system stop a recorder with SIGTERM: the bag must still
+    # end in its summary, like after Ctrl-C (SIGTERM used to end the process on the spot).
+    from mcap.reader import make_reader
+    path = tmp_path / 'stopped.mcap'
+    proc = subprocess.Popen(hedra_command() + ['record', '-o', str(path), '/hedra/board_status'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()
+        assert line.startswith('hedra record: writing'), line
+        time.sleep(4.0)  # 50 Hz board status: a few seconds of it
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err and '/hedra/board_status: ' in err, err
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None, 'no summary: the bag was cut off'
+    assert summary.statistics.message_count > 10

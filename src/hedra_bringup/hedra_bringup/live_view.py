@@ -184,25 +184,29 @@ def view_main(args):
     """``hedra view``: serve until Ctrl-C; return the exit code."""
     import sys
 
+    import threading
+
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from hedra_common.executors import stop_on_signals
     try:
         scene = LiveScene(args.host, args.port)
     except OSError as exc:
         print(f'hedra view: cannot listen on {args.host}:{args.port}: {exc}', file=sys.stderr)
         return 1
     context = Context()
-    rclpy.init(context=context)
+    # Ctrl-C and SIGTERM end the loop between spins (see hedra_common.executors).
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = make_view_node(scene, context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     print(f'hedra view: serving {scene.url} (Ctrl-C stops)', flush=True)
     try:
-        while True:
-            executor.spin_once(timeout_sec=0.2)
-    except KeyboardInterrupt:
-        pass
+        with stop_on_signals(threading.Event()) as stop:
+            while not stop.is_set():
+                executor.spin_once(timeout_sec=0.2)
     finally:
         executor.shutdown()
         node.destroy_node()

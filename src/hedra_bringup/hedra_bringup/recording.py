@@ -115,8 +115,13 @@ def record_main(args):
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from hedra_common.executors import stop_on_signals
     context = Context()
-    rclpy.init(context=context)
+    # Ctrl-C and SIGTERM end the loop between spins, so the bag is always closed (summary
+    # and footer written); rclpy's handler raised KeyboardInterrupt inside a callback and
+    # SIGTERM ended the process with the file cut off.
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     recorder = BagRecorder(args.output, args.topics, context=context,
                            node_name=f'hedra_record_{os.getpid()}')
     executor = SingleThreadedExecutor(context=context)
@@ -124,10 +129,9 @@ def record_main(args):
     print(f'hedra record: writing {args.output} (Ctrl-C stops)', file=sys.stderr, flush=True)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
-        while deadline is None or time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
+        with stop_on_signals(threading.Event()) as stop:
+            while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+                executor.spin_once(timeout_sec=0.1)
     finally:
         counts = recorder.recorded()
         total = recorder.close()

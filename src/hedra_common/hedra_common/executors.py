@@ -14,6 +14,7 @@ timely on an idle machine as on a busy one.
 shutdown, a one-line refusal when the node cannot be built, and a clean end.
 """
 
+import contextlib
 import os
 import signal
 import sys
@@ -116,6 +117,24 @@ class HandOverExecutor(MultiThreadedExecutor):
             time.sleep(0.0001)
 
 
+@contextlib.contextmanager
+def stop_on_signals(stop: threading.Event, signals=(signal.SIGINT, signal.SIGTERM)):
+    """
+    Within the block SIGINT and SIGTERM set ``stop``; the previous handlers after it.
+
+    For a process that spins with rclpy's signal handler off
+    (``SignalHandlerOptions.NO``): a loop that checks ``stop`` between spins ends where it
+    chooses, with its files closed, instead of a KeyboardInterrupt raised inside a callback
+    or the default SIGTERM ending the process on the spot.
+    """
+    before = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in signals}
+    try:
+        yield stop
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
 def run_node(name: str, node_factory: Callable, executor_factory: Callable = make_executor,
              refusals: Tuple = (ValueError, RuntimeError), args=None,
              bad_input: Tuple = ()) -> None:
@@ -146,9 +165,8 @@ def run_node(name: str, node_factory: Callable, executor_factory: Callable = mak
     try:
         node = node_factory()
         executor.add_node(node)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-        spin(executor, stop=stop)
+        with stop_on_signals(stop):
+            spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except tuple(bad_input) + tuple(refusals) as exc:
