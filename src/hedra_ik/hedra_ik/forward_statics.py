@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dpotrs, dsyevr
+from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dsyevr
 
 from hedra_ik.kinematics import matrix_to_quat
 
@@ -123,6 +123,7 @@ class Evaluation:
     actuator_tensions: np.ndarray = None
     actuator_jacobian: np.ndarray = None  # (n_act, 6(N-1)): dL_a / dxi
     nodes: np.ndarray = None
+    pending: tuple = None  # what the Hessian needs when it was not built (see complete)
 
 
 @dataclass
@@ -192,9 +193,14 @@ class ForwardStaticsResult:
 class ForwardStatics:
     """Forward statics of one :class:`hedra_ik.model.RobotModel`."""
 
+    # a full Newton step that cut the residual (against its tolerances) by at least this
+    # factor is in its quadratic range: the next step may reuse its factorised Hessian
+    _CHORD_DROP = 1e-3
+    _CHORD_KEEP = 0.1  # ... and so may the step after a chord step that cut it tenfold
+
     def __init__(self, model, force_tol=1e-9, moment_tol=1e-10, max_iter=100,
                  max_step=None, max_rotation=0.3, divergence_distance=None,
-                 stability_tol=1e-9):
+                 stability_tol=1e-9, chord_steps=True):
         """
         Prepare the index tables.
 
@@ -208,6 +214,9 @@ class ForwardStatics:
         :param stability_tol: UNSTABLE when the smallest reduced-Hessian eigenvalue is below
             ``-stability_tol * largest``; a zero mode (|eig| within that) is reported as
             UNSTABLE too (not an isolated equilibrium)
+        :param chord_steps: once a full Newton step has cut the residual a thousandfold,
+            finish with chord steps on its factorised Hessian (no Hessian built at those
+            iterates; the solution's own is, as always); False: Newton steps only
         """
         self.model = model
         self.force_tol = force_tol
@@ -219,6 +228,7 @@ class ForwardStatics:
         self.divergence_distance = 2.0 * reach if divergence_distance is None \
             else divergence_distance
         self.stability_tol = stability_tol
+        self.chord_steps = chord_steps
         self.n = model.n_bodies
         self.dof = 6 * (self.n - 1)
         self.ia = model.cable_nodes[:, 0]
@@ -360,6 +370,15 @@ class ForwardStatics:
                         tensions=t, actuator_tensions=act_t, nodes=nodes)
         if hessian:
             self._hessian(ev, rel, gr, taut_p, act_taut)
+        else:
+            ev.pending = (rel, gr, taut_p, act_taut)
+        return ev
+
+    def complete(self, ev):
+        """Build the Hessian and actuator Jacobian of an evaluation made without them."""
+        if ev.hessian is None and ev.pending is not None:
+            self._hessian(ev, *ev.pending)
+            ev.pending = None
         return ev
 
     def gradients(self, rotations, positions, l0, act_l0):
@@ -427,19 +446,19 @@ class ForwardStatics:
 
     # ------------------------------------------------------------------ solving
     def _step(self, ev):
-        """Newton step; Levenberg shift until the Hessian is positive definite."""
+        """Return the Newton step, the Levenberg shift it took and the factor (None if shifted)."""
         h, g = ev.hessian, ev.gradient
         chol, info = dpotrf(h, lower=0, clean=0)
         if info == 0:
-            return dpotrs(chol, -g, lower=0)[0], 0.0
+            return dpotrs(chol, -g, lower=0)[0], 0.0, chol
         scale = max(1e-12, float(np.max(np.abs(np.diag(h)))))
         shift = 1e-8 * scale
         for _ in range(40):
             chol, info = dpotrf(h + shift * self._eye, lower=0, clean=0)
             if info == 0:
-                return dpotrs(chol, -g, lower=0)[0], shift
+                return dpotrs(chol, -g, lower=0)[0], shift, None
             shift *= 10.0
-        return -g / scale, shift
+        return -g / scale, shift, None
 
     def _clip(self, step):
         s = step.reshape(-1, 2, 3)
@@ -506,33 +525,49 @@ class ForwardStatics:
                                       f'{self.n_act} finite values > 0, got {act_l0.tolist()}')
         rot, pos = self._start(start)
         pos0 = pos.copy()
-        ev = self.evaluate(rot, pos, l0, act_l0)
+        ev = self.evaluate(rot, pos, l0, act_l0, hessian=False)
         it = 0
         shift = 0.0
+        chord = None  # the last full Newton step's factor while the chord step may use it
+        size_before, chord_drop, chords = math.inf, self._CHORD_DROP, 0
         while True:
             force, moment = self._residuals(ev.gradient)
             if force <= self.force_tol and moment <= self.moment_tol:
                 break
             if it >= max_iter:
-                res = self._result(MAX_ITERATIONS, rot, pos, ev, it)
+                res = self._result(MAX_ITERATIONS, rot, pos, self.complete(ev), it)
                 raise ForwardStaticsError(
                     MAX_ITERATIONS, f'no equilibrium after {it} iterations (net force '
                     f'{force:.3g} N, moment {moment:.3g} N m)', res)
             it += 1
-            step, shift = self._step(ev)
+            size = max(force / self.force_tol, moment / self.moment_tol)
+            if chord is not None and size <= chord_drop * size_before:
+                # quadratic convergence: the residual fell a thousandfold in the last full
+                # Newton step, so that step's factor finishes the solve (chord steps, each
+                # tenfold at least) without a Hessian here; the final one is built all the same
+                step, shift = dpotrs(chord, -ev.gradient, lower=0)[0], 0.0
+                chord_drop = self._CHORD_KEEP
+                chords += 1
+            else:
+                step, shift, chord = self._step(self.complete(ev))
+                chord_drop = self._CHORD_DROP
+                if not self.chord_steps:
+                    chord = None
+            size_before = size
             step = self._clip(step)
             slope = float(ev.gradient @ step)
             alpha = 1.0
             for _ in range(30):
                 r_new, p_new = self._apply(rot, pos, alpha * step)
-                ev_new = self.evaluate(r_new, p_new, l0, act_l0)
+                ev_new = self.evaluate(r_new, p_new, l0, act_l0, hessian=False)
                 drop = ev_new.energy - ev.energy
                 slack = 1e-13 * (abs(ev.energy) + 1.0)
                 if drop <= 1e-4 * alpha * slope + slack:
                     break
                 alpha *= 0.5
+                chord = None  # a damped step is no quadratic convergence
             else:
-                res = self._result(DIVERGED, rot, pos, ev, it)
+                res = self._result(DIVERGED, rot, pos, self.complete(ev), it)
                 raise ForwardStaticsError(DIVERGED, 'line search found no descent (net force '
                                           f'{force:.3g} N, moment {moment:.3g} N m)', res)
             rot, pos = r_new, p_new
@@ -544,8 +579,9 @@ class ForwardStatics:
                     DIVERGED, f'a body moved more than {self.divergence_distance:.3g} m from '
                     'the start (energy unbounded below: too few taut cables?)', res)
             ev = ev_new
-        res = self._result(OK, rot, pos, ev, it)
+        res = self._result(OK, rot, pos, self.complete(ev), it)
         res.extra['last_shift'] = shift
+        res.extra['chord_steps'] = chords
         if check_stability and not self._stable(res):
             res.code = UNSTABLE
             res.message = (f'equilibrium is not stable: smallest reduced-Hessian '
@@ -634,6 +670,125 @@ class ForwardStatics:
             if float(np.linalg.norm(back.ee_position - result.ee_position)) > tol:
                 return False
         return True
+
+    def holds_under_perturbation_many(self, items, size, return_tol=None):
+        """
+        Return, per equilibrium, what :meth:`holds_under_perturbation` answers.
+
+        :param items: sequence of (passive rest lengths (m,), actuator rest lengths,
+            equilibrium)
+
+        The same test, batched: the nudges of every equilibrium (both signs) return by
+        chord steps together, each with its own equilibrium's factorised Hessian, in one
+        pass of array operations per step; a nudge that does not settle back that way is
+        decided by the full Newton solve from it, as in the single test. Many small
+        equilibria cost little more than one: numpy's per-call overhead is paid per batch.
+        """
+        items = list(items)
+        if size <= 0.0 or not items:
+            return [True] * len(items)
+        tol = 0.1 * size if return_tol is None else return_tol
+        reach = (self.model.n_bodies - 1) * self.model.spacing + self.model.h
+        rot, pos, inverses, passive, act, ee, order = [], [], [], [], [], [], []
+        undecided = []  # (item, start) for the full solve
+        for k, (l0, act_l0, result) in enumerate(items):
+            act_l0 = np.asarray(act_l0, dtype=float)
+            mode = self.softest_mode(result)
+            shape = mode.reshape(-1, 2, 3)
+            scale = max(float(np.max(np.linalg.norm(shape[:, 0], axis=1))),
+                        reach * float(np.max(np.linalg.norm(shape[:, 1], axis=1))), 1e-300)
+            step = (size / scale) * mode
+            starts = [self.displace(result, sign * step) for sign in (1.0, -1.0)]
+            inverse = self._inverse(result)
+            if inverse is None:
+                undecided += [(k, start) for start in starts]
+                continue
+            for r, p in starts:
+                rot.append(r)
+                pos.append(p)
+                inverses.append(inverse)
+                passive.append(l0)
+                act.append(act_l0)
+                ee.append(result.ee_position)
+                order.append(k)
+        if order:
+            returned = self._chord_returns_many(
+                np.array(passive), np.array(act), np.array(rot), np.array(pos),
+                np.array(inverses), np.array(ee), tol)
+            undecided += [(k, (r, p)) for k, r, p, done in zip(order, rot, pos, returned)
+                          if not done]
+        out = [True] * len(items)
+        for k, start in undecided:
+            if not out[k]:
+                continue
+            l0, act_l0, result = items[k]
+            try:  # a return takes a few iterations; a long search is a fall
+                back = self.solve_vectors(l0, np.asarray(act_l0, dtype=float), start,
+                                          max_iter=min(self.max_iter, 40))
+            except ForwardStaticsError:
+                out[k] = False
+                continue
+            if float(np.linalg.norm(back.ee_position - result.ee_position)) > tol:
+                out[k] = False
+        return out
+
+    def _inverse(self, result):
+        """Return the inverse of an equilibrium's reduced Hessian from its factor, or None."""
+        chol = result.chol
+        if chol is None:
+            chol, info = dpotrf(result.hessian, lower=0, clean=0)
+            if info != 0:
+                return None
+            result.chol = chol
+        upper, info = dpotri(chol, lower=0)
+        if info != 0:
+            return None
+        upper = np.triu(upper)
+        return upper + np.triu(upper, 1).T
+
+    def _chord_returns_many(self, l0, act_l0, rot, pos, inverses, ee, tol, max_iter=12,
+                            rate=0.5):
+        """
+        Return, per start pose, True when chord steps settle it back on its equilibrium.
+
+        :meth:`_chord_returns` for a batch of starts, each with its own rest lengths
+        ``l0`` (B, m) and ``act_l0`` (B, n_act), the inverse of its equilibrium's Hessian
+        (B, dof, dof) and that equilibrium's end-effector ``ee`` (B, 3): the same steps,
+        tolerances and contraction rule.
+        """
+        batch = len(pos)
+        out = np.zeros(batch, dtype=bool)
+        live = np.arange(batch)
+        hist = np.full((batch, 2), np.inf)  # the last two residual sizes per start
+        for _ in range(max_iter + 1):
+            grads = self.gradients(rot[live], pos[live], l0[live], act_l0[live])
+            g = grads.reshape(len(live), -1, 2, 3)
+            sq = np.einsum('bkij,bkij->bki', g, g).max(axis=1)
+            force, moment = np.sqrt(sq[:, 0]), np.sqrt(sq[:, 1])
+            done = (force <= self.force_tol) & (moment <= self.moment_tol)
+            if done.any():
+                j = live[done]
+                top = pos[j, -1] + rot[j, -1][:, :, 2] * self.model.h
+                out[j] = np.linalg.norm(top - ee[j], axis=1) <= tol
+            size = np.maximum(force / self.force_tol, moment / self.moment_tol)
+            h = hist[live]
+            keep = ~done & np.isfinite(size) & (size <= rate * h[:, 0]) & (size <= h[:, 1])
+            if not keep.any():
+                break
+            live, grads, size = live[keep], grads[keep], size[keep]
+            hist[live, 0] = hist[live, 1]
+            hist[live, 1] = size
+            steps = -np.einsum('bij,bj->bi', inverses[live], grads)
+            # the trust region of _clip, per start, and the update of _apply, batched
+            steps = steps.reshape(len(live), -1, 2, 3)
+            sq = np.einsum('bkij,bkij->bki', steps, steps).max(axis=1)
+            factor = np.minimum(1.0, np.minimum(
+                self.max_step / np.maximum(np.sqrt(sq[:, 0]), 1e-300),
+                self.max_rotation / np.maximum(np.sqrt(sq[:, 1]), 1e-300)))
+            steps = steps * factor[:, None, None, None]
+            pos[live, 1:] += steps[:, :, 0]
+            rot[live, 1:] = exp_so3(steps[:, :, 1]) @ rot[live, 1:]
+        return out.tolist()
 
     def softest_mode(self, result):
         """Return the unit eigenvector of the smallest reduced-Hessian eigenvalue."""

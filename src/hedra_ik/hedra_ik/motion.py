@@ -534,11 +534,14 @@ class MotionPlanner:
         Raise :class:`_PathError` unless every waypoint holds under the nudge.
 
         The dearest check, so it runs once a route has passed every other (taut, no snap,
-        the goal's equilibrium): a refused route pays none of it.
+        the goal's equilibrium): a refused route pays none of it; the route's waypoints
+        are checked in one batch.
         """
         s = self.settings
-        for w in waypoints:
-            if not self.fs.holds_under_perturbation(w.passive, w.l0, w.eq, s.perturbation):
+        held = self.fs.holds_under_perturbation_many(
+            [(w.passive, w.l0, w.eq) for w in waypoints], s.perturbation)
+        for w, ok in zip(waypoints, held):
+            if not ok:
                 raise _PathError(f'the equilibrium at rest lengths {_mm(w.l0)} does not hold '
                                  f'under a {s.perturbation * 1000:g} mm nudge')
 

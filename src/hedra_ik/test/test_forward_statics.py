@@ -211,6 +211,72 @@ def test_quick_nudge_test_agrees_with_the_full_one():
     assert any(quick for _, quick, _ in answers) and not all(quick for _, quick, _ in answers)
 
 
+def test_batched_nudge_test_answers_as_the_single_full_one():
+    """
+    ``holds_under_perturbation_many`` calls the same equilibria held and toppled.
+
+    The slackening ramp of the test above, every equilibrium in one batch: its answers
+    must be the full Newton test's one by one, toppled ones included (a batch that
+    accepted whatever a neighbour accepted, or skipped the returns, would fail here).
+    """
+    from hedra_ik.ik_interface import solver_for
+    uik = solver_for('prototype')
+    fs, passive = uik.fs, uik.passive_l0
+    eq, l0 = uik.reference_eq, uik.reference_l0.copy()
+    targets = list(np.arange(0.3000, 0.3122, 0.0008)) + list(np.arange(0.3122, 0.3125, 1e-5))
+    items = []
+    for value in targets:
+        new = np.full(3, value)
+        try:
+            eq = fs.solve_vectors(passive, new, fs.predict(eq, l0, new))
+        except ForwardStaticsError:
+            break  # slack: no stable equilibrium any more
+        l0 = new
+        items.append((passive, l0, eq))
+    full = [fs.holds_under_perturbation(p, a, e, 1e-4, quick=False) for p, a, e in items]
+    assert any(full) and not all(full)
+    assert fs.holds_under_perturbation_many(items, 1e-4) == full
+    # in any order, alone or in pairs: each answer is its own equilibrium's
+    assert fs.holds_under_perturbation_many(items[::-1], 1e-4) == full[::-1]
+    for k in range(len(items) - 1):
+        assert fs.holds_under_perturbation_many(items[k:k + 2], 1e-4) == full[k:k + 2]
+    assert fs.holds_under_perturbation_many([], 1e-4) == []
+
+
+def test_chord_steps_end_on_the_newton_equilibrium(proto):
+    """
+    Chord steps that finish a solve end where Newton steps alone do.
+
+    Warm starts of growing error for a bend: the same equilibrium (poses within 1e-9 m),
+    within the tolerances, with the Hessian and its factor of the solution itself (not of
+    the iterate whose factor the chord steps used).
+    """
+    fs = ForwardStatics(proto.model)
+    newton_only = ForwardStatics(proto.model, chord_steps=False)
+    act = proto.reference.statics.actuator_rest_lengths
+    l0, act = fs.rest_vectors(None, act)
+    eq = fs.solve_vectors(l0, act, proto.reference.config)
+    bent = act + np.array([-0.003, 0.001, 0.0015])
+    rng = np.random.default_rng(7)
+    chords = 0
+    for error in (0.0, 1e-6, 1e-5, 1e-4):
+        rot, pos = fs.predict(eq, act, bent)
+        start = fs.displace(type('Pose', (), {'rotations': rot, 'positions': pos}),
+                            error * rng.standard_normal(fs.dof))
+        fast = fs.solve_vectors(l0, bent, start)
+        newton = newton_only.solve_vectors(l0, bent, start)
+        assert newton.extra['chord_steps'] == 0
+        chords += fast.extra['chord_steps']
+        assert np.abs(fast.positions - newton.positions).max() <= 1e-9
+        assert fast.max_force <= fs.force_tol and fast.max_moment <= fs.moment_tol
+        again = fs.evaluate(fast.rotations, fast.positions, l0, bent)
+        assert np.array_equal(again.hessian, fast.hessian)
+        upper = np.triu(fast.chol)  # LAPACK leaves the other triangle as it was
+        assert np.allclose(upper.T @ upper, fast.hessian, rtol=0.0,
+                           atol=1e-9 * np.abs(fast.hessian).max())
+    assert chords > 0  # the chord steps were taken
+
+
 def test_batched_gradients_are_the_single_ones():
     """``gradients`` (several poses at once) gives ``evaluate``'s gradient for each."""
     from hedra_ik.ik_interface import solver_for

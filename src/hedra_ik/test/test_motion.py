@@ -156,6 +156,26 @@ def test_plan_to_actuators_refuses_a_slack_path(uik, planner):
     _assert_no_motion(slack)
 
 
+def test_a_path_to_equilibria_that_do_not_hold_is_refused(uik):
+    """
+    Waypoints that a 0.1 mm nudge topples are refused even when every actuator is taut.
+
+    Lengthening all three actuators from upright slackens them together; with the minimum
+    tension out of the way (1 uN) only the nudge check stands between the planner and the
+    last equilibria before the fold (tensions below 3 mN), which do not hold.
+    """
+    speeds = {a: SPEED for a in uik.model.actuator_names}
+    planner = MotionPlanner(uik, MotionSettings.for_model(uik.model, speeds,
+                                                          min_actuator_tension=1e-6))
+    start = _named(uik, uik.reference_l0)
+    near = planner.plan_to_actuators(start, _named(uik, np.full(3, 0.3123)))
+    _check_plan(planner, near)
+    planner.reset()
+    over = planner.plan_to_actuators(start, _named(uik, np.full(3, 0.31236)))
+    assert over.code == 'INFEASIBLE' and 'does not hold' in over.message, over.message
+    _assert_no_motion(over)
+
+
 def test_no_plan_leaves_the_travel_limits(uik):
     """
     A goal whose equilibrium needs more cable than the drive train winds is UNREACHABLE.
