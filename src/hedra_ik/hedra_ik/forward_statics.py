@@ -571,9 +571,10 @@ class ForwardStatics:
                 raise ForwardStaticsError(DIVERGED, 'line search found no descent (net force '
                                           f'{force:.3g} N, moment {moment:.3g} N m)', res)
             rot, pos = r_new, p_new
-            if not np.all(np.isfinite(pos)) or \
-                    float(np.max(np.linalg.norm(pos - pos0, axis=1))) > \
-                    self.divergence_distance:
+            moved = pos - pos0
+            # one test for both: a NaN fails the comparison too
+            if not float(np.einsum('ij,ij->i', moved, moved).max()) <= \
+                    self.divergence_distance ** 2:
                 res = self._result(DIVERGED, rot, pos, ev_new, it, (l0, act_l0))
                 raise ForwardStaticsError(
                     DIVERGED, f'a body moved more than {self.divergence_distance:.3g} m from '
@@ -689,34 +690,38 @@ class ForwardStatics:
             return [True] * len(items)
         tol = 0.1 * size if return_tol is None else return_tol
         reach = (self.model.n_bodies - 1) * self.model.spacing + self.model.h
-        rot, pos, inverses, passive, act, ee, order = [], [], [], [], [], [], []
-        undecided = []  # (item, start) for the full solve
-        for k, (l0, act_l0, result) in enumerate(items):
-            act_l0 = np.asarray(act_l0, dtype=float)
-            mode = self.softest_mode(result)
-            shape = mode.reshape(-1, 2, 3)
-            scale = max(float(np.max(np.linalg.norm(shape[:, 0], axis=1))),
-                        reach * float(np.max(np.linalg.norm(shape[:, 1], axis=1))), 1e-300)
-            step = (size / scale) * mode
-            starts = [self.displace(result, sign * step) for sign in (1.0, -1.0)]
-            inverse = self._inverse(result)
-            if inverse is None:
-                undecided += [(k, start) for start in starts]
-                continue
-            for r, p in starts:
-                rot.append(r)
-                pos.append(p)
-                inverses.append(inverse)
-                passive.append(l0)
-                act.append(act_l0)
-                ee.append(result.ee_position)
-                order.append(k)
-        if order:
+        count = len(items)
+        modes = np.array([self.softest_mode(result) for _, _, result in items])
+        # the nudges of every equilibrium, both signs: the scaling of the single test, the
+        # trust region of _clip and the update of _apply, batched
+        shape = modes.reshape(count, -1, 2, 3)
+        shape = np.sqrt(np.einsum('bkij,bkij->bki', shape, shape))  # per body: move, turn
+        scale = np.maximum(np.maximum(shape[:, :, 0].max(axis=1),
+                                      reach * shape[:, :, 1].max(axis=1)), 1e-300)
+        steps = (size / scale)[:, None] * modes
+        steps = np.concatenate([steps, -steps]).reshape(2 * count, -1, 2, 3)
+        sq = np.einsum('bkij,bkij->bki', steps, steps).max(axis=1)
+        factor = np.minimum(1.0, np.minimum(
+            self.max_step / np.maximum(np.sqrt(sq[:, 0]), 1e-300),
+            self.max_rotation / np.maximum(np.sqrt(sq[:, 1]), 1e-300)))
+        steps = steps * factor[:, None, None, None]
+        results = [result for _, _, result in items] * 2
+        rot = np.array([r.rotations for r in results])
+        pos = np.array([r.positions for r in results])
+        pos[:, 1:] += steps[:, :, 0]
+        rot[:, 1:] = exp_so3(steps[:, :, 1]) @ rot[:, 1:]
+        order = list(range(count)) * 2
+        inverses = [self._inverse(result) for result in results[:count]] * 2
+        chord = [j for j in range(2 * count) if inverses[j] is not None]
+        undecided = [j for j in range(2 * count) if inverses[j] is None]
+        if chord:
             returned = self._chord_returns_many(
-                np.array(passive), np.array(act), np.array(rot), np.array(pos),
-                np.array(inverses), np.array(ee), tol)
-            undecided += [(k, (r, p)) for k, r, p, done in zip(order, rot, pos, returned)
-                          if not done]
+                np.array([items[order[j]][0] for j in chord], dtype=float),
+                np.array([items[order[j]][1] for j in chord], dtype=float),
+                rot[chord], pos[chord], np.array([inverses[j] for j in chord]),
+                np.array([results[j].ee_position for j in chord]), tol)
+            undecided += [j for j, done in zip(chord, returned) if not done]
+        undecided = [(order[j], (rot[j], pos[j])) for j in sorted(undecided)]
         out = [True] * len(items)
         for k, start in undecided:
             if not out[k]:

@@ -546,7 +546,10 @@ class MotionPlanner:
                                  f'under a {s.perturbation * 1000:g} mm nudge')
 
     def _check_waypoint(self, eq, passive, l0):
-        """Raise :class:`_PathError` unless every actuator is taut and the nudge holds."""
+        """Raise :class:`_PathError` unless within travel, taut and holding under the nudge."""
+        outside = _outside_travel(l0[None, :], self._travel, self.names)
+        if outside:
+            raise _PathError(outside)
         self._check_taut(eq, l0)
         self._check_holds([_Waypoint(l0, passive, eq)])
 
@@ -664,7 +667,9 @@ class MotionPlanner:
         if not self.underactuated:  # the force-density IK commands every cable
             cables = np.array([solution_rest_lengths(self.model, w.passive, w.l0, w.eq)
                                for w in path])
-        outside = _outside_travel(l0, self._travel, self.names)
+        # every waypoint after the start had its actuators checked where it was made
+        # (_follow, _check_waypoint); the start's, and the force-density IK's cables, here
+        outside = _outside_travel(l0[:1], self._travel, self.names)
         if not outside and cables is not None:
             outside = _outside_travel(cables, self._cable_travel, self.model.cable_names)
         if outside:

@@ -233,3 +233,26 @@ def test_paper_sim_waypoints_from_the_force_density_ik():
     cables = plan.sample_cables(plan.duration)
     assert cables == pytest.approx(dict(zip(ik.model.cable_names,
                                             plan.cable_rest_lengths[-1].tolist())))
+
+
+def test_paper_sim_path_within_the_travel_limits():
+    """A force-density path whose waypoints need more cable than the travel is refused."""
+    ik = solver_for('paper_sim')
+    names = ik.model.actuator_names
+    speeds = {a: SPEED for a in names}
+    start = dict(zip(names, ik.reference.statics.actuator_rest_lengths.tolist()))
+    bent = ik.solve_shape(math.radians(40.0), 0.5)
+    goal = MotionGoal(tuple(bent.config.ee_position),
+                      tuple(kinematics.matrix_to_quat(bent.config.ee_rotation)), POSE)
+    free = MotionPlanner(ik, MotionSettings.for_model(ik.model, speeds)).plan(start, goal)
+    assert free.code == 'OK', free.message
+    rows = free.actuator_rest_lengths
+    # the actuator that pays out most on the way, beyond both its start and its goal
+    over = rows.max(axis=0) - np.maximum(rows[0], rows[-1])
+    j = int(np.argmax(over))
+    assert over[j] > 5e-4
+    travel = {names[j]: (0.01, float(max(rows[0, j], rows[-1, j])) + 0.5 * over[j])}
+    bounded = MotionPlanner(ik, MotionSettings.for_model(ik.model, speeds, travel=travel))
+    plan = bounded.plan(start, goal)
+    assert plan.code == 'INFEASIBLE' and names[j] in plan.message and 'travel' in plan.message
+    _assert_no_motion(plan)
