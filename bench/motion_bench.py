@@ -17,9 +17,10 @@ previous one left the robot, as POSE goals with the default tolerances (1 mm, 0.
 
 ``--sim N``: the first N goals also go, in order, as MoveTo POSE goals to hedra-bringup's
 graph on the simulated prototype (MuJoCo behind the serial protocol, over DDS), with
-motion_node's ``tension_tolerance`` (0.5 N), ``settle_time`` (0.6 s) and ``settle_gain``
-(2 /s) and estimate_node's
-``branch_residual`` (1 N) as given: the result code (REACHED within the default
+motion_node's ``tension_tolerance`` (0.5 N), ``settle_time`` (0.6 s), ``settle_gain``
+(2 /s) and ``settle_timeout`` (20 s), estimate_node's ``branch_residual`` (1 N) and its
+damping model with the simulation's damping (``hedra_sim.closed_loop.twin_damping``; REACHED
+then waits for the modelled bodies too) as given: the result code (REACHED within the default
 tolerances, 1 mm / 0.5 deg, judged by motion_node on the pose estimate and the tensions),
 the time from sending to the result, the ground truth at the result (the first
 ``/hedra/sim/ee_pose`` stamped after it) against the goal, and its largest distance, while
@@ -168,7 +169,8 @@ def run(count, seed):
 
 
 def run_sim(goals, paths, count, wait_after=0.0, diagnose=False, tension_tolerance=0.0,
-            branch_residual=0.0, settle_time=0.3, settle_gain=0.0):
+            branch_residual=0.0, settle_time=0.3, settle_gain=0.0, settle_timeout=5.0,
+            damping_model=False):
     """Send the first ``count`` goals as MoveTo to the simulated prototype; return rows."""
     import threading
 
@@ -206,12 +208,17 @@ def run_sim(goals, paths, count, wait_after=0.0, diagnose=False, tension_toleran
         holder['c'] = Client(context)
         return holder['c']
     loaded = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
+    estimate = {'branch_residual': branch_residual}
+    if damping_model:
+        from hedra_sim.closed_loop import twin_damping
+        estimate.update(twin_damping('prototype'))
     graph = HedraGraph('prototype', 'sim', enable=True, extra_nodes=[make_client],
                        overrides={'driver_node': loaded,
                                   'motion_node': {'tension_tolerance': tension_tolerance,
                                                   'settle_time': settle_time,
-                                                  'settle_gain': settle_gain},
-                                  'estimate_node': {'branch_residual': branch_residual}})
+                                                  'settle_gain': settle_gain,
+                                                  'settle_timeout': settle_timeout},
+                                  'estimate_node': estimate})
     graph.start()
     rows = []
     try:
@@ -307,6 +314,11 @@ def main(argv=None):
                         help='motion_node settle_gain for the --sim goals, 1/s (the profile: 0)')
     parser.add_argument('--branch-residual', type=float, default=1.0, metavar='N',
                         help='estimate_node branch_residual for the --sim goals (0: off)')
+    parser.add_argument('--settle-timeout', type=float, default=20.0, metavar='S',
+                        help='motion_node settle_timeout for the --sim goals (the profile: 5)')
+    parser.add_argument('--no-damping-model', action='store_true',
+                        help='no estimate_node damping model for the --sim goals (default: '
+                        'the simulation\'s damping, hedra_sim.closed_loop.twin_damping)')
     parser.add_argument('--sim-baseline', action='store_true',
                         help='first send the --sim goals with the profile\'s values '
                         '(tensions not judged, settle time 0.3 s, no settle correction, no '
@@ -323,8 +335,11 @@ def main(argv=None):
                                                       args.diagnose))
         res['sim'] = sim_summary(run_sim(goals, paths, args.sim, args.sim_wait, args.diagnose,
                                          args.tension_tolerance, args.branch_residual,
-                                         args.settle_time, args.settle_gain))
+                                         args.settle_time, args.settle_gain,
+                                         args.settle_timeout, not args.no_damping_model))
         res['sim']['settle_time_s'] = args.settle_time
+        res['sim']['settle_timeout_s'] = args.settle_timeout
+        res['sim']['damping_model'] = not args.no_damping_model
         res['sim']['settle_gain'] = args.settle_gain
         res['sim']['tension_tolerance_n'] = args.tension_tolerance
         res['sim']['branch_residual_n'] = args.branch_residual

@@ -26,6 +26,7 @@ from hedra_ik.moveto import path_deviation  # noqa: E402
 from hedra_ik.pose_estimate import PoseEstimator  # noqa: E402
 from hedra_msgs.action import MoveTo  # noqa: E402
 from hedra_msgs.msg import BoardStatus, CableCommand  # noqa: E402
+from hedra_sim.closed_loop import estimate_params, MOTION_PARAMS  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -52,9 +53,10 @@ POINT = (-0.02, 0.01, 0.01)
 LOADED_MACHINE = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
 LOADED_MACHINE_MOTION = {'state_timeout': 2.0, 'estimate_timeout': 2.0}  # likewise
 # The simulation's motor currents measure the model's tensions: REACHED waits until they
-# match the estimate's (the bodies at rest), and a lasting mismatch relocates the estimate.
-AT_REST = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 2.0}
-BRANCH_CHECK = {'branch_residual': 1.0}
+# match the estimate's, and for the damping model's bodies (the simulation's damping) to
+# arrive too; a lasting mismatch relocates the estimate (hedra_sim.closed_loop's values).
+AT_REST = MOTION_PARAMS
+BRANCH_CHECK = estimate_params('prototype')
 CHANGES = ((0.0, 0.0, 0.0), BIG, SMALL, POINT)
 
 

@@ -8,7 +8,9 @@ ROS 2 node ``motion_node``: the MoveTo action server, the one publisher of arm m
   ``/hedra/joint_states`` (the driver's encoders) to the goal, then streams the plan as
   ``/hedra/cable_command`` (status OK only) at ``stream_rate``, publishes feedback at
   ``feedback_rate``, and judges arrival on ``/hedra/ee_pose_estimate`` (estimate_node) with
-  the goal's tolerances (:class:`hedra_ik.moveto.PlanRun`);
+  the goal's tolerances (:class:`hedra_ik.moveto.PlanRun`), and on
+  ``/hedra/estimate_residual`` and ``/hedra/ee_pose_moving`` when estimate_node publishes
+  them (the bodies at rest);
 - aborts at its next pass (one stream period) when ``/hedra/estop`` is pressed or
   ``/hedra/board_status`` reports a fault, an e-stop, disabled motors or a lost link, or
   when the driver falls silent for ``state_timeout``; nothing is streamed after that;
@@ -176,6 +178,8 @@ class MotionNode(Node):
         self._estimate = None           # (seq, receive time, PoseStamped)
         self._estimate_seq = 0
         self._residual = None           # (seq, receive time, effort list, stamp)
+        self._moving = None             # (seq, receive time, PoseStamped, stamp)
+        self._moving_seq = 0
         self._residual_seq = 0
         self._last_command_time = -math.inf
         self._wake = threading.Event()  # set by e-stop / status / new goal: check at once
@@ -188,6 +192,8 @@ class MotionNode(Node):
         self.create_subscription(PoseStamped, '/hedra/ee_pose_estimate', self._on_estimate,
                                  STATE_QOS, callback_group=group)
         self.create_subscription(JointState, '/hedra/estimate_residual', self._on_residual,
+                                 STATE_QOS, callback_group=group)
+        self.create_subscription(PoseStamped, '/hedra/ee_pose_moving', self._on_moving,
                                  STATE_QOS, callback_group=group)
         self.create_subscription(BoardStatus, '/hedra/board_status', self._on_board_status,
                                  STATE_QOS, callback_group=group)
@@ -229,6 +235,12 @@ class MotionNode(Node):
         with self._state_lock:
             self._estimate_seq += 1
             self._estimate = (self._estimate_seq, time.monotonic(), msg, stamp)
+
+    def _on_moving(self, msg):
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self._state_lock:
+            self._moving_seq += 1
+            self._moving = (self._moving_seq, time.monotonic(), msg, stamp)
 
     def _on_residual(self, msg):
         values = dict(zip(msg.name, msg.effort))
@@ -475,6 +487,7 @@ class MotionNode(Node):
         started = self._ros_now()  # estimates of joint states older than this are not judged
         seen = self._estimate_seq
         seen_residual = self._residual_seq
+        seen_moving = self._moving_seq
         next_feedback = 0.0
         while True:
             now = time.monotonic()
@@ -492,6 +505,7 @@ class MotionNode(Node):
             with self._state_lock:
                 estimate = self._estimate
                 residual = self._residual
+                moving = self._moving
                 lengths = dict(self._rest_lengths) if self._rest_lengths else None
             if lengths is not None:
                 run.observe_lengths(now, lengths)
@@ -499,6 +513,11 @@ class MotionNode(Node):
                     residual[3] >= started:
                 seen_residual = residual[0]
                 run.observe_residual(residual[1], residual[2])
+            if moving is not None and moving[0] != seen_moving and moving[3] >= started:
+                seen_moving = moving[0]
+                pos, ori = moving[2].pose.position, moving[2].pose.orientation
+                run.observe_moving(moving[1], (pos.x, pos.y, pos.z),
+                                   (ori.x, ori.y, ori.z, ori.w))
             if estimate is not None and estimate[0] != seen and estimate[3] >= started:
                 seen = estimate[0]
                 pos, ori = estimate[2].pose.position, estimate[2].pose.orientation

@@ -22,7 +22,11 @@ prototype a 42 deg bend ends ~2 s after its motors, 65 mm short of the estimate)
 cables show it: their measured tensions differ from the estimate's until the robot has
 settled. With ``tension_tolerance`` > 0 a run is fed those differences
 (:meth:`PlanRun.observe_residual`, estimate_node's ``/hedra/estimate_residual``) and is
-REACHED only while every one of them is within it, too.
+REACHED only while every one of them is within it, too. And where the bodies creep to rest
+so slowly that no tension shows it (a soft pose: on the simulated prototype ~1 mm per
+0.01 N, below the motor currents' resolution), a damping model of the bodies tells where
+they are now (estimate_node's ``/hedra/ee_pose_moving``): once a run has been fed such poses
+(:meth:`PlanRun.observe_moving`), REACHED also needs the newest one within the tolerances.
 """
 
 from dataclasses import dataclass
@@ -189,6 +193,8 @@ class PlanRun:
         self.last_pose = None      # (position, quat) of the newest estimate
         self.worst_deviation = 0.0  # m, largest distance of an estimate from the path
         self.last_residual = None  # N, largest |measured - estimated tension| of the newest
+        self.last_moving_error = None  # (m, rad) of the newest damping-model pose
+        self._moving_inside = True  # no damping-model pose yet: not judged
         self._within_since = None
         self._pose_inside = False
         self.correction = {name: 0.0 for name in plan.actuator_names}  # m, added while settling
@@ -253,6 +259,20 @@ class PlanRun:
         self._judge(now)
         return self.last_error
 
+    def observe_moving(self, now, position, quat):
+        """
+        Take one pose of the damping model (where the bodies are now) received at ``now``.
+
+        From the first one on, REACHED also needs the newest within the goal's tolerances.
+        """
+        req = self.request
+        self.last_moving_error = pose_error(req.mode, req.position, req.orientation_xyzw,
+                                            position, quat)
+        self._moving_inside = (self.last_moving_error[0] <= req.position_tolerance and
+                               self.last_moving_error[1] <= req.angle_tolerance)
+        self._judge(now)
+        return self.last_moving_error
+
     def observe_residual(self, now, residuals):
         """
         Take the measured minus estimated actuator tensions (N) of one joint state.
@@ -271,7 +291,8 @@ class PlanRun:
         return tol <= 0.0 or (self.last_residual is not None and self.last_residual <= tol)
 
     def _judge(self, now):
-        if not self._pose_inside or not self._at_rest() or now < self.end_time:
+        if not self._pose_inside or not self._moving_inside or not self._at_rest() or \
+                now < self.end_time:
             self._within_since = None
         elif self._within_since is None:
             self._within_since = now
@@ -305,6 +326,9 @@ class PlanRun:
             rest = ('; not at rest: no tension residual yet' if self.last_residual is None
                     else f'; not at rest: a measured tension {self.last_residual:.2f} N off '
                     f'the estimate\'s (limit {self.settings.tension_tolerance:g} N)')
+        if self.last_moving_error is not None and not self._moving_inside:
+            rest += (f'; the bodies (damping model) {self.last_moving_error[0] * 1e3:.2f} mm, '
+                     f'{math.degrees(self.last_moving_error[1]):.2f} deg from it')
         return (f' (estimate {self.last_error[0] * 1e3:.2f} mm, '
                 f'{math.degrees(self.last_error[1]):.2f} deg from the target{rest})')
 

@@ -32,6 +32,7 @@ import time
 import numpy as np
 
 from hedra_ik.forward_statics import ForwardStaticsError
+from hedra_ik.kinematics import matrix_to_quat
 from hedra_ik.solver import IKResult
 from hedra_ik.underactuated import UnderactuatedIK
 
@@ -255,3 +256,123 @@ class PoseEstimator:
         result.residual = statics.residual
         result.solve_time = time.perf_counter() - start_time
         return Estimate(True, 'OK', '', l0, result.solve_time, result, eq)
+
+
+class _Poses:
+    """Body poses in the shape :meth:`ForwardStatics.displace` takes."""
+
+    def __init__(self, rotations, positions):
+        self.rotations, self.positions = rotations, positions
+
+
+class DampedPose:
+    """
+    Where the bodies are now, not where they will rest: a damped model of the robot.
+
+    The pose estimate is quasi-static; the bodies lag it. This model moves them as
+    ``C dxi/dt = -grad V(xi; L0)`` (inertia left out: where the lag matters, at soft poses,
+    the motion is overdamped) with the damping ``C`` of absolute body velocities
+    (``body_damping`` N s/m and ``body_angular_damping`` N m s/rad per free body) and of
+    the cables' stretch rates (``c = 2 cable_damping_ratio sqrt(K m)``, ``m`` the lightest
+    free body's mass, on every passive cable and clustered actuator), one implicit Euler
+    step ``(C / dt + H) dxi = -g`` per encoder reading, ``H`` and ``g`` the forward statics'
+    exact Hessian and gradient at the current poses. With no damping it is the equilibrium
+    (a Newton step). On the simulated prototype, with the simulation's damping, it follows
+    the simulated end-effector's slow creep to within 0.1-1 mm (hedra_sim's tests).
+    """
+
+    def __init__(self, uik, body_damping, body_angular_damping, cable_damping_ratio=0.0):
+        """
+        Set the damping; the poses come with :meth:`reset`.
+
+        :param uik: the :class:`UnderactuatedIK` whose model and passive lengths to use
+        :param body_damping: N s/m, one per free body (or one for all)
+        :param body_angular_damping: N m s/rad, one per free body (or one for all)
+        :param cable_damping_ratio: of every cable's stretch rate (0: none)
+        :raises ValueError: on a negative, non-finite or wrongly sized damping
+        """
+        model = uik.model
+        free = model.n_bodies - 1
+        self.uik, self.fs = uik, uik.fs
+        diag = []
+        for name, value in (('body_damping', body_damping),
+                            ('body_angular_damping', body_angular_damping)):
+            value = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
+            if value.size == 1:
+                value = np.full(free, value[0])
+            if value.size != free or not np.all(np.isfinite(value)) or np.any(value < 0.0):
+                raise ValueError(f'{name} must be {free} numbers >= 0 (one per free body), '
+                                 f'got {value.tolist()}')
+            diag.append(value)
+        ratio = float(cable_damping_ratio)
+        if not math.isfinite(ratio) or ratio < 0.0:
+            raise ValueError(f'cable_damping_ratio must be a number >= 0, got {ratio!r}')
+        self._body = np.repeat(np.stack(diag, axis=1), 3, axis=1).reshape(-1)
+        masses = [model.body_mass + (model.payload_mass if k == free else 0.0)
+                  for k in range(1, model.n_bodies)]
+        m_min = min(masses)
+        fs = self.fs
+        self._cable_c = np.where(fs.passive, 2.0 * ratio * np.sqrt(fs.stiffness * m_min), 0.0)
+        self._act_c = 2.0 * ratio * np.sqrt(fs.act_k * m_min)
+        self._body_of_a = fs.ia // 4
+        self._body_of_b = fs.ib // 4
+        self.poses = None
+
+    @property
+    def damped(self):
+        """Tell whether any damping is set (else the model is the equilibrium)."""
+        return bool(np.any(self._body > 0.0) or np.any(self._cable_c > 0.0))
+
+    def reset(self, equilibrium):
+        """Start from the bodies at rest in ``equilibrium`` (rotations, positions)."""
+        self.poses = _Poses(np.array(equilibrium.rotations), np.array(equilibrium.positions))
+
+    def _damping(self, ev, positions):
+        """Return ``C`` (6(N-1) square) at the poses of the evaluation ``ev``."""
+        fs = self.fs
+        dof = fs.dof
+        nodes = ev.nodes
+        u = ev.units
+        jl = np.zeros((fs.m, dof))  # dl_s / dxi: [u, r x u] on the b end, minus on the a end
+        for ends, sign in ((fs.ib, 1.0), (fs.ia, -1.0)):
+            body = ends // 4
+            rel = nodes[ends] - positions[body]
+            rows = np.flatnonzero(body > 0)
+            cols = 6 * (body[rows] - 1)
+            for j in range(3):
+                jl[rows, cols + j] += sign * u[rows, j]
+            moment = np.cross(rel[rows], u[rows])
+            for j in range(3):
+                jl[rows, cols + 3 + j] += sign * moment[:, j]
+        ja = fs.route @ jl
+        out = (jl.T * self._cable_c) @ jl + (ja.T * self._act_c) @ ja
+        out[np.diag_indices(dof)] += self._body
+        return out
+
+    def step(self, actuator_rest_lengths, dt):
+        """
+        Move the bodies ``dt`` s on at the rest lengths; return (ee position, ee quat, tensions).
+
+        ``tensions`` are the actuators' at the poses before the step (N). Call
+        :meth:`reset` first.
+        """
+        fs, uik = self.fs, self.uik
+        act = np.asarray(actuator_rest_lengths, dtype=float).reshape(-1)
+        p = self.poses
+        ev = fs.evaluate(p.rotations, p.positions, uik.passive_l0, act)
+        matrix = ev.hessian + self._damping(ev, p.positions) / max(float(dt), 1e-6)
+        try:
+            move = np.linalg.solve(matrix, -ev.gradient)
+        except np.linalg.LinAlgError:
+            move = np.zeros_like(ev.gradient)
+        if not np.all(np.isfinite(move)):
+            move = np.zeros_like(ev.gradient)
+        self.poses = _Poses(*fs.displace(p, move))
+        return self.ee_pose() + (np.array(ev.actuator_tensions),)
+
+    def ee_pose(self):
+        """Return (ee position (3,), ee quaternion xyzw) of the current poses."""
+        model = self.uik.model
+        rot, pos = self.poses.rotations, self.poses.positions
+        ee_rot = rot[-1] @ model.ee_orientation_local()
+        return pos[-1] + rot[-1][:, 2] * model.h, np.asarray(matrix_to_quat(ee_rot))

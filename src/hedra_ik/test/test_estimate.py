@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hedra_ik.pose_estimate import PoseEstimator
+from hedra_ik.pose_estimate import DampedPose, PoseEstimator
 from hedra_ik.underactuated import UnderactuatedIK
 
 
@@ -146,3 +146,43 @@ def test_measured_tensions_find_the_branch_the_robot_rests_on(proto):
     assert np.linalg.norm(found.ee_position - other.ee_position) < 1e-4
     nxt = estimator.estimate(target)  # and the estimate follows it from there
     assert np.linalg.norm(nxt.ee_position - other.ee_position) < 1e-4
+
+
+def test_the_damping_model_lags_the_estimate_and_comes_to_rest_on_it(proto):
+    """
+    A step of the rest lengths: the estimate is at once where the robot will rest.
+
+    The damped bodies leave the old rest pose towards it and end on it, the more damped
+    the slower; no damping is no model.
+    """
+    estimator = PoseEstimator(proto)
+    uik = estimator.uik
+    target = uik.reference_l0 + np.array([-0.004, 0.002, 0.002])  # a 7 mm move
+    rest = estimator.estimate(target).equilibrium
+    start = uik.reference_eq.ee_position
+    assert not DampedPose(uik, 0.0, 0.0).damped
+    gaps = {}
+    for scale in (1.0, 4.0):
+        model = DampedPose(uik, [0.4 * scale] * 4 + [16.0 * scale], 5e-4 * scale, 0.5)
+        assert model.damped
+        model.reset(uik.reference_eq)
+        trail = [float(np.linalg.norm(model.step(target, 0.02)[0] - rest.ee_position))
+                 for _ in range(500)]
+        gaps[scale] = trail
+        assert trail[0] > 0.5 * np.linalg.norm(rest.ee_position - start)  # lags
+        assert trail[-1] < 1e-6  # and comes to rest on the equilibrium
+        position, quat = model.ee_pose()
+        assert abs(abs(np.dot(quat, rest.ee_quat)) - 1.0) < 1e-9
+    assert gaps[4.0][10] > 2.0 * gaps[1.0][10] > 0.0  # more damping: slower
+
+
+@pytest.mark.parametrize('args, words', [
+    (([-1.0], 0.0), 'body_damping'),
+    (([1.0, 2.0], 0.0), 'body_damping must be 5 numbers'),
+    ((1.0, float('nan')), 'body_angular_damping'),
+    ((1.0, 1.0, -0.5), 'cable_damping_ratio'),
+])
+def test_a_bad_damping_is_named(proto, args, words):
+    uik = PoseEstimator(proto).uik
+    with pytest.raises(ValueError, match=words):
+        DampedPose(uik, *args)

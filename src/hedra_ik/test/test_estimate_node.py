@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from hedra_ik.estimate_node import EstimateNode
@@ -110,3 +111,46 @@ def test_measured_tensions_give_the_residual_to_the_estimate(graph):
     finally:
         executor.remove_node(peer)
         peer.destroy_node()
+
+
+def test_a_damping_model_publishes_where_the_bodies_are_now(graph):
+    """Without one: no /hedra/ee_pose_moving; with one: it lags the estimate, then meets it."""
+    node, pub, poses, executor = graph
+    assert node.moving is None
+    context = node.context
+    damped = EstimateNode(context=context, parameter_overrides=[
+        Parameter('body_damping', value=[0.4, 0.4, 0.4, 0.4, 16.0]),
+        Parameter('body_angular_damping', value=[5e-4]),
+        Parameter('cable_damping_ratio', value=0.5)])
+    moving = []
+    peer = rclpy.create_node('estimate_test_moving', context=context)
+    peer.create_subscription(PoseStamped, '/hedra/ee_pose_moving', moving.append, 1000)
+    executor.add_node(damped)
+    executor.add_node(peer)
+    try:
+        uik = damped.estimator.uik
+        names = list(damped.estimator.model.actuator_names)
+        lengths = uik.reference_l0 + np.array([-0.004, 0.002, 0.002])
+        for k in range(100):  # until discovery is done: at rest upright
+            pub.publish(_state(names, uik.reference_l0, sec=k))
+            if _spin_until(executor, lambda: moving, timeout=0.1):
+                break
+        assert moving, 'no /hedra/ee_pose_moving received'
+        start = len(moving)
+        for k in range(1, 301):  # a step, then 6 s of joint states at 50 Hz
+            msg = _state(names, lengths, sec=200 + k // 50)
+            msg.header.stamp.nanosec = (k % 50) * 20000000
+            pub.publish(msg)
+            assert _spin_until(executor, lambda: len(moving) >= start + k, timeout=10.0)
+        rest = damped.last.ee_position
+
+        def gap(msg):
+            p = msg.pose.position
+            return float(np.linalg.norm(np.array([p.x, p.y, p.z]) - rest))
+        assert gap(moving[start]) > 3e-3  # the bodies lag the 7 mm move
+        assert gap(moving[-1]) < 1e-5
+        assert moving[-1].header.stamp.sec == 206 and moving[-1].header.frame_id == 'hedra_base'
+    finally:
+        for n in (peer, damped):
+            executor.remove_node(n)
+            n.destroy_node()

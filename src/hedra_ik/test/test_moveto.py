@@ -261,3 +261,28 @@ def test_settling_corrects_the_commands_until_the_encoders_reach_the_end():
         r.observe_lengths(t, {'a0': 0.29})
         t += 0.02
     assert r.command(t)['a0'] == pytest.approx(0.28 - 0.002)
+
+
+def test_reached_waits_for_the_damping_model_once_it_is_fed():
+    """The estimate is on the goal; the modelled bodies 3 mm short creep in: not yet."""
+    r = run()
+    t = 101.0
+    for k in range(50):
+        r.observe(t, (0.02, 0.0, 0.25), IDENTITY)
+        r.observe_moving(t, (0.017 + 2e-5 * k, 0.0, 0.25), IDENTITY)
+        assert r.outcome(t) == (None, '')
+        t += 0.02
+    r.observe_moving(t, (0.0195, 0.0, 0.25), IDENTITY)  # within 1 mm
+    r.observe(t, (0.02, 0.0, 0.25), IDENTITY)
+    assert r.outcome(t + 0.29)[0] is None
+    r.observe(t + 0.31, (0.02, 0.0, 0.25), IDENTITY)
+    assert r.outcome(t + 0.31)[0] == moveto.REACHED
+
+
+def test_bodies_that_never_arrive_time_out_and_say_so():
+    r = run()
+    for k in range(160):
+        r.observe(101.0 + 0.02 * k, (0.02, 0.0, 0.25), IDENTITY)
+        r.observe_moving(101.0 + 0.02 * k, (0.015, 0.0, 0.25), IDENTITY)
+    outcome, message = r.outcome(103.1)
+    assert outcome == moveto.TIMEOUT and 'damping model' in message and '5.00 mm' in message

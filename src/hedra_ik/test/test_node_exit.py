@@ -54,3 +54,13 @@ def test_the_other_ik_nodes_exit_2_on_a_bad_profile(tmp_path, node):
     assert str(path) in err and 'r: must be finite' in err, err
     code, err = start_ik_node('profile:=no_such_robot', node=node)
     assert code == 2 and err.count('\n') == 1 and 'no_such_robot' in err, err
+
+
+@pytest.mark.parametrize('parameter, words', [
+    ('branch_time:=-1.0', 'branch_time'),
+    ('body_damping:=[-1.0]', 'body_damping must be'),
+])
+def test_estimate_node_exits_2_on_a_bad_parameter(parameter, words):
+    code, err = start_ik_node(parameter, node='estimate_node')
+    assert code == 2 and err.count('\n') == 1 and 'Traceback' not in err, err
+    assert words in err, err

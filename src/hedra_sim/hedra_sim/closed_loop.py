@@ -23,7 +23,9 @@ from hedra_common.qos import COMMAND_QOS
 from hedra_ik.kinematics import matrix_to_quat, quat_to_matrix, rotation_angle
 from hedra_ik.kinematics import shape_configuration
 from hedra_ik.model import RobotModel
+from hedra_ik.solver import IKSolver
 from hedra_msgs.msg import CableCommand
+from hedra_sim.mjcf import DEFAULT_DAMPING_RATIO, HedraSim
 import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -41,9 +43,37 @@ DRIVER_PARAMS = {'ki': 0.05, 'i_limit': 1.0, 'reply_timeout': 0.2, 'retries': 4,
                  'watchdog_ms': 2000}
 # The simulated motor currents measure the model's cable tensions: motion_node judges
 # arrival on them too (the bodies at rest, not only the encoders' estimate), and
-# estimate_node relocates its estimate when they show another equilibrium.
-MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 2.0}
+# estimate_node relocates its estimate when they show another equilibrium. At soft poses
+# the bodies creep to rest for up to ~10 s after the motors stop (the simulation's damping,
+# tuned at upright, overdamps them): estimate_node's damping model (:func:`twin_damping`)
+# follows them, motion_node waits for it, up to ``settle_timeout``.
+MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 2.0,
+                 'settle_timeout': 20.0}
 ESTIMATE_PARAMS = {'branch_residual': 1.0}
+
+
+def twin_damping(profile):
+    """
+    Return estimate_node's damping-model parameters for the simulated robot of ``profile``.
+
+    The simulation's own: its body damping as hedra-sim-board sets it (tuned in the upright
+    pose, :meth:`hedra_sim.mjcf.HedraSim.tune_body_damping`) and its cables' damping ratio.
+    """
+    robot = RobotModel.from_profile(profile)
+    sim = HedraSim(robot)
+    ref = IKSolver(robot).reference
+    sim.set_rest_lengths(robot.as_built_rest_lengths, dict(ref.actuator_rest_lengths))
+    sim.set_reference_pose()
+    sim.tune_body_damping(1.0)  # as hedra_sim.sim_board.SimRobot does
+    damping = np.asarray(sim.model.dof_damping, dtype=float).reshape(-1, 6)
+    return {'body_damping': [float(v) for v in damping[:, 0]],
+            'body_angular_damping': [float(v) for v in damping[:, 3]],
+            'cable_damping_ratio': float(DEFAULT_DAMPING_RATIO)}
+
+
+def estimate_params(profile):
+    """Return every estimate_node parameter the closed loop on ``profile`` sets."""
+    return {**ESTIMATE_PARAMS, **twin_damping(profile)}
 
 
 def _env():
@@ -110,7 +140,7 @@ def start_processes(workdir, profile, driver_params=DRIVER_PARAMS, board_args=()
                             workdir / 'driver.log'))
         procs.append(_spawn('from hedra_ik.estimate_node import main; main()',
                             ['--ros-args', '-p', f'profile:={profile}']
-                            + _ros_params(ESTIMATE_PARAMS), workdir / 'estimate.log'))
+                            + _ros_params(estimate_params(profile)), workdir / 'estimate.log'))
         procs.append(_spawn('from hedra_ik.motion_node import main; main()',
                             ['--ros-args', '-p', f'profile:={profile}', '-p',
                              f'calibration_file:={calibration}'] + _ros_params(MOTION_PARAMS),
