@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dsyevr
+from scipy.linalg.lapack import dpotrf, dpotrs, dsyevr
 
 from hedra_ik.kinematics import matrix_to_quat
 
@@ -745,11 +745,10 @@ class ForwardStatics:
             if info != 0:
                 return None
             result.chol = chol
-        upper, info = dpotri(chol, lower=0)
-        if info != 0:
-            return None
-        upper = np.triu(upper)
-        return upper + np.triu(upper, 1).T
+        # triangular solves against the identity: LAPACK's dpotri is far slower here
+        # (OpenBLAS threads for a 30 x 30 matrix)
+        inverse, info = dpotrs(chol, self._eye, lower=0)
+        return inverse if info == 0 else None
 
     def _chord_returns_many(self, l0, act_l0, rot, pos, inverses, ee, tol, max_iter=12,
                             rate=0.5):
