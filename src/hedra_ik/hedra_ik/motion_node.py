@@ -80,6 +80,8 @@ FLOAT_PARAMETERS = {
                     (0.0, 20.0)),
     'max_settle_correction': (0.002, 'm, bound of that correction per actuator',
                               (0.0, 0.01)),
+    'still_speed': (1e-4, 'm/s: the correction integrates only while every actuator is '
+                    'slower (the motors have caught up with the end)', (1e-7, 1.0)),
     'max_path_deviation': (0.01, 'm, largest distance of the pose estimate from the planned '
                            'end-effector path before ABORTED (another branch)', (1e-3, 1.0)),
     'default_speed_scale': (0.3, 'fraction of the cable speeds for a goal that gives 0: on the '
@@ -166,7 +168,7 @@ class MotionNode(Node):
         self.run_settings = moveto.RunSettings(p('settle_time'), p('settle_timeout'),
                                                p('estimate_timeout'), p('max_path_deviation'),
                                                p('tension_tolerance'), p('settle_gain'),
-                                               p('max_settle_correction'))
+                                               p('max_settle_correction'), p('still_speed'))
         self.period = 1.0 / p('stream_rate')
         self.feedback_period = 1.0 / p('feedback_rate')
 
@@ -175,6 +177,7 @@ class MotionNode(Node):
         self._state_lock = threading.Lock()  # what the driver and estimate_node last said
         self.watch = moveto.DriverWatch(p('state_timeout'))
         self._rest_lengths = None       # {actuator: m} of the newest joint state
+        self._speeds = None             # {actuator: m/s} of it (None: not given)
         self._estimate = None           # (seq, receive time, PoseStamped)
         self._estimate_seq = 0
         self._residual = None           # (seq, receive time, effort list, stamp)
@@ -226,8 +229,13 @@ class MotionNode(Node):
         lengths = {n: float(values[n]) for n in self.actuator_names}
         if not all(math.isfinite(v) for v in lengths.values()):
             return
+        speeds = None
+        if len(msg.velocity) == len(msg.name):
+            speeds = dict(zip(msg.name, msg.velocity))
+            speeds = {n: float(speeds[n]) for n in self.actuator_names}
         with self._state_lock:
             self._rest_lengths = lengths
+            self._speeds = speeds
             self.watch.joint_state(time.monotonic())
 
     def _on_estimate(self, msg):
@@ -507,8 +515,9 @@ class MotionNode(Node):
                 residual = self._residual
                 moving = self._moving
                 lengths = dict(self._rest_lengths) if self._rest_lengths else None
+                speeds = self._speeds
             if lengths is not None:
-                run.observe_lengths(now, lengths)
+                run.observe_lengths(now, lengths, speeds)
             if residual is not None and residual[0] != seen_residual and \
                     residual[3] >= started:
                 seen_residual = residual[0]

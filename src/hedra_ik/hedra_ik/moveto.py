@@ -164,6 +164,8 @@ class RunSettings:
     settle_gain: float = 0.0          # 1/s, integral correction of the end's commands by
     #                                   the encoders' error while settling (0: none)
     max_settle_correction: float = 0.002  # m, bound of that correction per actuator
+    still_speed: float = 1e-4         # m/s: it integrates only while every actuator is
+    #                                   slower (caught up with the end, not lagging behind)
 
 
 class PlanRun:
@@ -219,19 +221,25 @@ class PlanRun:
             return lengths
         return {name: value + self.correction.get(name, 0.0) for name, value in lengths.items()}
 
-    def observe_lengths(self, now, lengths):
+    def observe_lengths(self, now, lengths, speeds=None):
         """
-        Take the encoders' rest lengths ``{actuator: m}`` received at ``now``.
+        Take the encoders' rest lengths ``{actuator: m}`` (and speeds, m/s) received at ``now``.
 
         While settling, with ``settle_gain`` > 0, the correction of each actuator's command
         integrates the end's rest length minus the measured one (bounded by
         ``max_settle_correction``): a position loop that holds a loaded cable short of its
         target (a proportional one does) still brings the encoders, and so the estimate, to
-        the plan's end.
+        the plan's end. Only while every actuator is slower than ``still_speed``: a motor
+        still catching up with the end is its loop's lag, not its droop, and integrating it
+        winds the correction up into an overshoot (0.5 mm seen, enough to snap a pose near a
+        fold).
         """
         cfg = self.settings
         last, self._lengths_time = self._lengths_time, now
         if cfg.settle_gain <= 0.0 or now < self.end_time or last is None:
+            return
+        if speeds is not None and any(abs(float(v)) >= cfg.still_speed
+                                      for v in speeds.values()):
             return
         dt = min(max(0.0, now - last), 0.1)
         end = self.plan.sample(self.plan.duration)

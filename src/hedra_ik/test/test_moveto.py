@@ -286,3 +286,20 @@ def test_bodies_that_never_arrive_time_out_and_say_so():
         r.observe_moving(101.0 + 0.02 * k, (0.015, 0.0, 0.25), IDENTITY)
     outcome, message = r.outcome(103.1)
     assert outcome == moveto.TIMEOUT and 'damping model' in message and '5.00 mm' in message
+
+
+def test_settling_does_not_integrate_while_the_motors_catch_up():
+    """A motor 1 mm behind, still moving: its lag, not a droop; nothing is wound up."""
+    settings = moveto.RunSettings(settle_time=0.3, settle_timeout=2.0, estimate_timeout=0.5,
+                                  max_path_deviation=0.01, settle_gain=2.0,
+                                  max_settle_correction=0.002)
+    r = run(settings)
+    t = 101.0
+    for k in range(20):  # catching up at 5 mm/s
+        r.observe_lengths(t, {'a0': 0.281 - 5e-3 * 0.02 * k}, {'a0': -5e-3})
+        t += 0.02
+    assert r.correction['a0'] == 0.0
+    for _ in range(50):  # then held 0.4 mm short, still: corrected
+        r.observe_lengths(t, {'a0': 0.2804}, {'a0': 0.0})
+        t += 0.02
+    assert r.correction['a0'] < -1e-4
