@@ -20,27 +20,49 @@ from hedra_driver import protocol as p
 # motor arrives without the overshoot of a setpoint that stops dead at full speed.
 APPROACH_RATE = 20.0  # 1/s
 SNAP_COUNTS = 0.5  # the setpoint jumps onto the target from closer than this
+# The distance left is also the motor's, PREDICT_S ahead at its measured speed: a load that
+# pulls the motor along (a cable tension on an unwinding spool) carries it ahead of the
+# setpoint, and a setpoint that slowed only by its own distance would bring it in too fast.
+PREDICT_S = 1.0 / 32  # s (31 ms; the firmware shifts the speed by 5 bits)
 
 
 def next_setpoint(setpoint: float, target: int, position: int, max_speed: float, kp: float,
-                  dt: float) -> float:
+                  dt: float, velocity: float = 0.0) -> float:
     """
     Return the setpoint one loop period on: toward ``target``, never past it.
 
-    It moves at most ``max_speed`` counts/s and ``APPROACH_RATE`` x the distance left, and
-    stays within ``1 / kp`` counts of ``position`` (the error at which the duty saturates): a
-    setpoint that ran ahead of a motor that cannot follow would be reached at full speed.
+    It moves at most ``max_speed`` counts/s and ``APPROACH_RATE`` x the distance left, the
+    smaller of the setpoint's and the motor's (``position`` + ``velocity`` x ``PREDICT_S``;
+    it waits while the motor is there already), backs off at ``APPROACH_RATE`` x the
+    distance while a load has carried the motor past the target, and stays within
+    ``1 / kp`` counts of ``position`` (the error at which the duty saturates): a setpoint
+    that ran ahead of a motor that cannot follow would be reached at full speed.
     """
     to_go = target - setpoint
-    step = min(max_speed * dt, abs(to_go) * APPROACH_RATE * dt)
+    way = 1.0 if to_go >= 0 else -1.0
+    left = min(abs(to_go), max(0.0, way * (target - position - velocity * PREDICT_S)))
+    step = min(max_speed * dt, left * APPROACH_RATE * dt)
     if abs(to_go) <= max(step, SNAP_COUNTS):
         setpoint = float(target)
+    elif way * (position - target) > 0:  # carried past the target: back off to bring it in
+        setpoint -= (position - target) * APPROACH_RATE * dt
     else:
-        setpoint += math.copysign(step, to_go)
+        setpoint += way * step
     if kp > 0.0:
         lead = 1.0 / kp
         setpoint = max(position - lead, min(position + lead, setpoint))
     return setpoint
+
+
+def holding(setpoint: float, target: int, position: int) -> bool:
+    """
+    Return whether the position loop holds, so that its integral may run.
+
+    It holds while the setpoint is on the target, or while the motor has reached the target
+    before it (a load carried it there; the setpoint waits).  While the setpoint moves, the
+    error is mostly the lag behind it; integrating that winds up into an overshoot.
+    """
+    return setpoint == target or (target - setpoint) * (target - position) <= 0.0
 
 
 @dataclass
@@ -374,19 +396,29 @@ class BoardLogic:
 
     def _control(self, m: MotorState, dt: float) -> float:
         m.setpoint = next_setpoint(m.setpoint, m.target, m.position, m.cmd_speed or m.max_speed,
-                                   m.kp, dt)
+                                   m.kp, dt, m.velocity)
         error = m.setpoint - m.position
-        if m.setpoint == m.target:  # integrate while holding, not while moving (windup)
-            m.integral += error * dt
+        integral = m.integral
+        if holding(m.setpoint, m.target, m.position):
+            integral += error * dt
         if m.ki > 0:
             bound = m.i_limit / m.ki
-            m.integral = max(-bound, min(bound, m.integral))
+            integral = max(-bound, min(bound, integral))
         else:
-            m.integral = 0.0
+            integral = 0.0
         derivative = (error - m.prev_error) / dt
         m.prev_error = error
-        duty = m.kp * error + m.ki * m.integral + m.kd * derivative
+        duty = m.kp * error + m.ki * integral + m.kd * derivative
+        if abs(duty) >= 1.0 and (duty > 0) == (error > 0):
+            integral = m.integral  # anti-windup: not further into saturation
+        m.integral = integral
         duty = max(-1.0, min(1.0, duty))
+        # At a travel limit the loop drives only back inside: an integral or a load's
+        # transient never pushes the motor past it.
+        if m.position >= m.max_pos:
+            duty = min(duty, 0.0)
+        if m.position <= m.min_pos:
+            duty = max(duty, 0.0)
         m.loop_output = duty
         # Current limit: scale the duty down while the current is above the limit and let
         # the scale recover (at 2 /s) while it is below.

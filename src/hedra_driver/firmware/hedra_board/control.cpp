@@ -188,14 +188,33 @@ static void regulate(uint8_t m)
   Motor &mo = g_motor[m];
   // Speed limit: slew the setpoint toward the target, slowing into it (never past it), and
   // keep it within 1/kp of the position (where the duty saturates): a setpoint that ran
-  // ahead of a motor that cannot follow would be reached at full speed.
-  const float to_go = (float)mo.target - mo.setpoint;
+  // ahead of a motor that cannot follow would be reached at full speed.  The distance it
+  // slows by is the smaller of its own and the motor's (its position 2^-HEDRA_PREDICT_SHIFT
+  // s ahead at its measured speed): a load pulling the motor along (a cable tension on
+  // an unwinding spool) carries it ahead of the setpoint, which then waits rather than bring
+  // it in too fast.  Integer arithmetic where it can be: AVR floats are slow.
+  const int32_t target = mo.target;
+  const float target_f = (float)target;
+  const float to_go = target_f - mo.setpoint;
   const float dist = fabsf(to_go);
-  float max_step = dist * kApproachStep;
-  if (max_step > mo.speed_step) max_step = mo.speed_step;
+  const bool up = to_go >= 0.0f;
+  const int32_t ahead = mo.position + (mo.velocity >> HEDRA_PREDICT_SHIFT);
+  const int32_t left = up ? target - ahead : ahead - target;
+  const int32_t past = up ? mo.position - target : target - mo.position;
+  float max_step = 0.0f;  // the motor is there already: wait
+  if (left > 0) {
+    max_step = (float)left;
+    if (max_step > dist) max_step = dist;
+    max_step *= kApproachStep;
+    if (max_step > mo.speed_step) max_step = mo.speed_step;
+  }
   if (dist <= max_step || dist <= HEDRA_SNAP_COUNTS) {
-    mo.setpoint = (float)mo.target;
-  } else if (to_go > 0.0f) {
+    mo.setpoint = target_f;
+  } else if (past > 0) {
+    // A load carried the motor past the target: the setpoint backs off to bring it in.
+    const float back = (float)past * kApproachStep;
+    mo.setpoint += up ? -back : back;
+  } else if (up) {
     mo.setpoint += max_step;
   } else {
     mo.setpoint -= max_step;
@@ -208,13 +227,15 @@ static void regulate(uint8_t m)
 
   // PID on the position error, duty in -1..1.
   const float e = mo.setpoint - (float)mo.position;
-  const float de = (e - mo.prev_error) * HEDRA_LOOP_HZ;
+  const float prev_error = mo.prev_error;
   mo.prev_error = e;
   float integral = mo.integral;
   if (mo.ki > 0.0f) {
-    // Integrate while holding the target, not while moving to it (that wound up into an
-    // overshoot); the held value carries over to the next move.
-    if (mo.setpoint == (float)mo.target) integral += e * kDt;
+    // Integrate while holding: the setpoint on the target, or the motor at or past the
+    // target before it (carried there by a load; the setpoint waits).  While the setpoint
+    // moves the error is mostly the lag behind it, which would wind up into an overshoot;
+    // the held value carries over to the next move.
+    if (mo.setpoint == target_f || past >= 0) integral += e * kDt;
     const float lim = mo.i_bound;   // i_limit / ki: |ki * integral| <= i_limit
     if (integral > lim) integral = lim;
     if (integral < -lim) integral = -lim;
@@ -223,7 +244,7 @@ static void regulate(uint8_t m)
   }
   float u = mo.kp * e;  // the unused terms cost nothing (AVR floats are slow)
   if (mo.ki > 0.0f) u += mo.ki * integral;
-  if (mo.kd > 0.0f) u += mo.kd * de;
+  if (mo.kd > 0.0f) u += mo.kd * ((e - prev_error) * HEDRA_LOOP_HZ);
   bool saturated = false;
   if (u >= 1.0f || u <= -1.0f) {
     saturated = true;
@@ -232,6 +253,12 @@ static void regulate(uint8_t m)
     u = (u > 0.0f) ? 1.0f : -1.0f;
   }
   mo.integral = integral;
+  // At a travel limit the loop drives only back inside: an integral or a load's transient
+  // never pushes the motor past it.
+  if ((mo.position >= mo.max_pos && !signbit(u)) || (mo.position <= mo.min_pos && signbit(u))) {
+    u = 0.0f;
+    saturated = false;
+  }
 
   // Current limit: an integral controller on the duty scale holds the current at 90 % of
   // max_current at most (so that a limited motor does not sit at the OVERCURRENT threshold).
