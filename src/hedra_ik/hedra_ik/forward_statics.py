@@ -15,7 +15,9 @@ is exact for this parametrisation at ``w = 0`` (material and geometric cable sti
 slack/taut switch, and the second-order rotation terms of cable forces and gravity).
 
 Newton steps with a Levenberg shift when the Hessian is not positive definite, a trust
-region on the step and a backtracking (Armijo) line search on ``V``. Converged when the
+region on the step and a backtracking (Armijo) line search on ``V``; once a full Newton step
+has cut the residual a thousandfold, chord steps on its factor finish (the Hessian is built
+only where a step or the result needs it). Converged when the
 largest net force and moment are below the tolerances; the equilibrium is accepted only when
 the Hessian there (the reduced stiffness, fixed base removed) is positive definite.
 Failures are a :class:`ForwardStaticsError` with a ``code``, never a silent answer.
