@@ -61,8 +61,9 @@ FLOAT_PARAMETERS = {
                         'other starts (0: never)', (0.0, 1000.0)),
     'branch_time': (3.0, 's the residual must last (longer than the bodies take to settle '
                     'after their motors)', (0.1, 600.0)),
-    'still_speed': (1e-4, 'm/s, every actuator slower than this: the motors stand still',
-                    (1e-7, 1.0)),
+    'still_speed': (5e-4, 'm/s, every actuator slower than this: the motors stand still '
+                    '(above the speeds\' resolution: a holding motor reads 0 or one step, '
+                    '0.16 mm/s on the simulated prototype)', (1e-7, 1.0)),
     'cable_damping_ratio': (0.0, 'damping model: every cable\'s stretch rate damped by '
                             'c = 2 ratio sqrt(K m), m the lightest free body\'s mass',
                             (0.0, 100.0)),

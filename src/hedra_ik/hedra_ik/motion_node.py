@@ -80,8 +80,10 @@ FLOAT_PARAMETERS = {
                     (0.0, 20.0)),
     'max_settle_correction': (0.002, 'm, bound of that correction per actuator',
                               (0.0, 0.01)),
-    'still_speed': (1e-4, 'm/s: the correction integrates only while every actuator is '
-                    'slower (the motors have caught up with the end)', (1e-7, 1.0)),
+    'still_speed': (5e-4, 'm/s: the correction integrates only while every actuator is '
+                    'slower (the motors have caught up with the end; above the resolution of '
+                    'the joint states\' speeds: a holding motor reads 0 or one step, 0.16 mm/s '
+                    'on the simulated prototype)', (1e-7, 1.0)),
     'max_path_deviation': (0.01, 'm, largest distance of the pose estimate from the planned '
                            'end-effector path before ABORTED (another branch)', (1e-3, 1.0)),
     'default_speed_scale': (0.3, 'fraction of the cable speeds for a goal that gives 0: on the '

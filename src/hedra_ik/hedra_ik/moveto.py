@@ -164,8 +164,9 @@ class RunSettings:
     settle_gain: float = 0.0          # 1/s, integral correction of the end's commands by
     #                                   the encoders' error while settling (0: none)
     max_settle_correction: float = 0.002  # m, bound of that correction per actuator
-    still_speed: float = 1e-4         # m/s: it integrates only while every actuator is
-    #                                   slower (caught up with the end, not lagging behind)
+    still_speed: float = 5e-4         # m/s: it integrates only while every actuator is
+    #                                   slower (caught up with the end, not lagging behind;
+    #                                   above the speed's resolution, 0.16 mm/s simulated)
 
 
 class PlanRun:

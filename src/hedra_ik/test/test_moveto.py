@@ -299,7 +299,7 @@ def test_settling_does_not_integrate_while_the_motors_catch_up():
         r.observe_lengths(t, {'a0': 0.281 - 5e-3 * 0.02 * k}, {'a0': -5e-3})
         t += 0.02
     assert r.correction['a0'] == 0.0
-    for _ in range(50):  # then held 0.4 mm short, still: corrected
-        r.observe_lengths(t, {'a0': 0.2804}, {'a0': 0.0})
+    for k in range(50):  # then held 0.4 mm short, still (reading +-one step): corrected
+        r.observe_lengths(t, {'a0': 0.2804}, {'a0': 1.57e-4 * (-1) ** k})
         t += 0.02
     assert r.correction['a0'] < -1e-4
