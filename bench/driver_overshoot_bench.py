@@ -20,6 +20,12 @@ prototype's cable speed on the sim board), watched until it has settled:
   (0.03, 0), (0.01, 0.05), with no load and with a 320 mA load (0.2 of stall) pulling each
   motor along (the runner's ``load`` command).
 
+- ``mock-pty`` and ``sim-pty``: the executables ``hedra-mock-board`` (4 motors, as
+  ``firmware``, loads of 0 and 0.2 of stall torque with its ``load`` command) and
+  ``hedra-sim-board --profile prototype`` (the IK poses of ``sim`` from ENABLE, ki 0.05 and
+  0) in their own processes, started through ``BoardProcess`` and polled over the pty in
+  board time (STATUS ``uptime_ms``) as fast as the link answers: what a host sees.
+
 Prints one line per board and case: the largest count past a target (mid-range targets)
 and past a travel limit.  To measure other code, put its packages first on PYTHONPATH and
 give its firmware with ``--elf``.
@@ -33,6 +39,8 @@ import math
 import os
 import platform
 import subprocess
+import sys
+import tempfile
 import time
 
 from hedra_common.board_process import BoardProcess
@@ -171,31 +179,108 @@ class _Link:
         raise RuntimeError(f'no reply to {type(msg).__name__}')
 
 
-def firmware_case(elf, kp, ki, load):
-    """Return (past target, past limit) of one firmware run."""
+def _poll(link, targets, seconds):
+    """Poll STATUS for ``seconds`` of board time; return the counts past each target."""
+    peak = [-10 ** 9] * len(targets)
+    st = link.request(p.GetStatus())
+    t_end = st.uptime_ms + int(seconds * 1000)
+    while st.uptime_ms < t_end:  # board time, polled as fast as the link answers
+        st = link.request(p.GetStatus())
+        for i, (m, t) in enumerate(zip(st.motors, targets)):
+            peak[i] = max(peak[i], (m.position - t) if t >= 0 else (t - m.position))
+    return peak, st
+
+
+def pty_case(cmd, kp, ki, loads, load_line):
+    """
+    Return (past target, past limit) of the 4-motor case on the board process ``cmd``.
+
+    ``loads`` is the load of a motor pulling it along its move, ``load_line(m, value)`` the
+    board's command that sets it (value signed: positive opposes positive motion).
+    """
     targets = (2500, 1200, -1500, 40)
-    board = BoardProcess([RUNNER, '--quiet', '--control', '-', elf], stderr=subprocess.DEVNULL)
+    board = BoardProcess(cmd, stderr=subprocess.DEVNULL)
     try:
         link = _Link(board.path)
         link.request(p.HelloReq(), timeout=5.0)
         for m, t in enumerate(targets):  # a load pulling each motor along its move
-            if not board.command(f'load {m} {-load if t > 0 else load}'):
-                raise RuntimeError('the runner has no load command (rebuild it: make firmware)')
+            if loads and not board.command(load_line(m, -loads if t > 0 else loads)):
+                raise RuntimeError(f'{cmd[0]}: no load command (rebuild it: make firmware)')
         link.request(p.SetLimits(p.ALL_MOTORS, -1500, 2500, 3000, 2000))
         link.request(p.SetGains(p.ALL_MOTORS, kp, ki, 0.0, 0.3))
         link.request(p.Enable(0xF))
         link.request(p.SetTargets(targets))
-        peak = [-10 ** 9] * 4
-        st = link.request(p.GetStatus())
-        t_end = st.uptime_ms + 3000
-        while st.uptime_ms < t_end:  # 3 s of board time, polled as fast as the link answers
-            st = link.request(p.GetStatus())
-            for i, (m, t) in enumerate(zip(st.motors, targets)):
-                peak[i] = max(peak[i], (m.position - t) if t >= 0 else (t - m.position))
+        peak, _ = _poll(link, targets, 3.0)
         link.ser.close()
     finally:
         board.stop()
     return max(peak[1], peak[3]), max(peak[0], peak[2])
+
+
+def firmware_case(elf, kp, ki, load):
+    """Return (past target, past limit) of one firmware run (``load`` in mA)."""
+    return pty_case([RUNNER, '--quiet', '--control', '-', elf], kp, ki, load,
+                    lambda m, v: f'load {m} {v}')
+
+
+def run_mock_pty():
+    """Print the mock-board executable's worst overshoot per gain set and load."""
+    worst = [-10 ** 9, -10 ** 9]
+    cmd = [sys.executable, '-m', 'hedra_driver.mock_board']
+    for load in (0.0, 0.2):
+        for kp, ki in ((0.01, 0.0), (0.03, 0.0), (0.01, 0.05)):
+            target, limit = pty_case(cmd, kp, ki, load, lambda m, v: f'load {m} {v}')
+            worst = [max(worst[0], target), max(worst[1], limit)]
+            print(f'mock-pty  kp {kp:<4} ki {ki:<4} load {load:.1f}     past target '
+                  f'{target:3d}, past limit {limit:3d}', flush=True)
+    return tuple(worst)
+
+
+def run_sim_pty(ki, tmp):
+    """Print the sim-board executable's worst overshoot over the IK poses from ENABLE."""
+    from hedra_driver.mapping import load_calibration
+    from hedra_ik.solver import IKSolver
+    solver = IKSolver('prototype')
+    path = os.path.join(tmp, 'calibration.yaml')
+    board = BoardProcess([sys.executable, '-m', 'hedra_sim.sim_board', '--profile', 'prototype',
+                          '--write-calibration', path], stderr=subprocess.DEVNULL,
+                         start_timeout=120.0)
+    try:
+        cal = load_calibration(path)
+        link = _Link(board.path)
+        hello = link.request(p.HelloReq(), timeout=5.0)
+        cables = cal.cable_actuators()
+        for a in cables:
+            link.request(p.SetLimits(a.motor, *a.count_limits,
+                                     int(a.speed_to_counts(a.max_cable_speed)), 2000))
+        link.request(p.SetGains(p.ALL_MOTORS, 0.01, ki, 0.0, 1.0))
+        link.request(p.Enable(p.mask_of(range(hello.motor_count))))
+        past = []
+        for bend, direction in [(20.0, 30.0), (45.0, 30.0), (30.0, 200.0), (10.0, 100.0),
+                                (0.0, 0.0)]:
+            goal = solver.solve_shape(math.radians(bend), math.radians(direction), 0.0, 0.0)
+            st = link.request(p.GetStatus())
+            start = [m.position for m in st.motors]
+            targets = list(start)
+            for a in cables:
+                targets[a.motor] = a.length_to_counts(goal.actuator_rest_lengths[a.name])
+            link.request(p.SetTargets(tuple(targets)))
+            way = [1 if t >= s0 else -1 for t, s0 in zip(targets, start)]
+            worst = -10 ** 9
+            st = link.request(p.GetStatus())
+            t_end = st.uptime_ms + 3000
+            while st.uptime_ms < t_end:
+                st = link.request(p.GetStatus())
+                for a in cables:
+                    i = a.motor
+                    worst = max(worst, way[i] * (st.motors[i].position - targets[i]))
+            past.append(worst)
+        link.ser.close()
+    finally:
+        board.stop()
+    print(f'sim-pty   ki {ki:<4} 250 Hz  first move after ENABLE past target {past[0]:3d}, '
+          f'four more {max(past[1:]):3d}', flush=True)
+    return max(past), None
 
 
 def run_firmware(elf):
@@ -213,8 +298,8 @@ def run_firmware(elf):
 def main():
     """Measure the boards named by ``--boards`` and print the summary."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--boards', default='mock,sim,firmware',
-                    help='comma-separated: mock, sim, firmware')
+    ap.add_argument('--boards', default='mock,sim,firmware,mock-pty,sim-pty',
+                    help='comma-separated: mock, sim, firmware, mock-pty, sim-pty')
     ap.add_argument('--elf', default=SIM_ELF, help='simulated-plant firmware to run')
     args = ap.parse_args()
     print(f'# {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, '
@@ -229,8 +314,15 @@ def main():
         summary['sim'] = (max(s[0] for s in sims), max(s[1] for s in sims))
     if 'firmware' in boards:
         summary['firmware'] = run_firmware(args.elf)
+    if 'mock-pty' in boards:
+        summary['mock-pty'] = run_mock_pty()
+    if 'sim-pty' in boards:
+        with tempfile.TemporaryDirectory() as tmp:
+            sims = [run_sim_pty(0.05, tmp), run_sim_pty(0.0, tmp)]
+        summary['sim-pty'] = (max(s[0] for s in sims), None)
     for name, (target, limit) in summary.items():
-        print(f'{name:9s} worst: {target} counts past a target, {limit} past a travel limit')
+        print(f'{name:9s} worst: {target} counts past a target' +
+              (f', {limit} past a travel limit' if limit is not None else ''))
     print(f'# load at the end {os.getloadavg()[0]:.2f}')
 
 
