@@ -18,7 +18,7 @@ previous one left the robot, as POSE goals with the default tolerances (1 mm, 0.
 ``--sim N``: the first N goals also go, in order, as MoveTo POSE goals to hedra-bringup's
 graph on the simulated prototype (MuJoCo behind the serial protocol, over DDS), with
 motion_node's ``tension_tolerance`` (0.5 N), ``settle_time`` (0.6 s), ``settle_gain``
-(2 /s) and ``settle_timeout`` (20 s), estimate_node's ``branch_residual`` (1 N) and its
+(0.5 /s) and ``settle_timeout`` (20 s), estimate_node's ``branch_residual`` (1 N) and its
 damping model with the simulation's damping (``hedra_sim.closed_loop.twin_damping``; REACHED
 then waits for the modelled bodies too) as given: the result code (REACHED within the default
 tolerances, 1 mm / 0.5 deg, judged by motion_node on the pose estimate and the tensions),
@@ -310,7 +310,7 @@ def main(argv=None):
                         'judged on the pose estimate alone)')
     parser.add_argument('--settle-time', type=float, default=0.6, metavar='S',
                         help='motion_node settle_time for the --sim goals (the profile: 0.3)')
-    parser.add_argument('--settle-gain', type=float, default=2.0, metavar='G',
+    parser.add_argument('--settle-gain', type=float, default=0.5, metavar='G',
                         help='motion_node settle_gain for the --sim goals, 1/s (the profile: 0)')
     parser.add_argument('--branch-residual', type=float, default=1.0, metavar='N',
                         help='estimate_node branch_residual for the --sim goals (0: off)')

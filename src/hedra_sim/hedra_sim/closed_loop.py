@@ -46,8 +46,11 @@ DRIVER_PARAMS = {'ki': 0.05, 'i_limit': 1.0, 'reply_timeout': 0.2, 'retries': 4,
 # estimate_node relocates its estimate when they show another equilibrium. At soft poses
 # the bodies creep to rest for up to ~10 s after the motors stop (the simulation's damping,
 # tuned at upright, overdamps them): estimate_node's damping model (:func:`twin_damping`)
-# follows them, motion_node waits for it, up to ``settle_timeout``.
-MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 2.0,
+# follows them, motion_node waits for it, up to ``settle_timeout``. The settling
+# correction's gain is low enough not to wind up behind the board's position loop, which
+# slows its setpoint near a loaded target: at 2 /s a1 ended 0.28 mm past its end next to
+# a fold 0.12 mm away (a branch jump); 0.5 /s did not overshoot.
+MOTION_PARAMS = {'tension_tolerance': 0.5, 'settle_time': 0.6, 'settle_gain': 0.5,
                  'settle_timeout': 20.0}
 ESTIMATE_PARAMS = {'branch_residual': 1.0}
 
