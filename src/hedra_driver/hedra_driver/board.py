@@ -19,7 +19,9 @@ from hedra_driver import protocol as p
 # (a first-order approach, time constant 50 ms, well below the position loop's own), so the
 # motor arrives without the overshoot of a setpoint that stops dead at full speed.
 APPROACH_RATE = 20.0  # 1/s
-SNAP_COUNTS = 0.5  # the setpoint jumps onto the target from closer than this
+# ... but at least CREEP_SPEED (and no farther than the motor's distance left), so that it
+# gets there: a jump onto the target over the last fraction of a count kicked the motor.
+CREEP_SPEED = 10.0  # counts/s
 # The distance left is also the motor's, PREDICT_S ahead at its measured speed: a load that
 # pulls the motor along (a cable tension on an unwinding spool) carries it ahead of the
 # setpoint, and a setpoint that slowed only by its own distance would bring it in too fast.
@@ -31,18 +33,19 @@ def next_setpoint(setpoint: float, target: int, position: int, max_speed: float,
     """
     Return the setpoint one loop period on: toward ``target``, never past it.
 
-    It moves at most ``max_speed`` counts/s and ``APPROACH_RATE`` x the distance left, the
-    smaller of the setpoint's and the motor's (``position`` + ``velocity`` x ``PREDICT_S``;
-    it waits while the motor is there already), backs off at ``APPROACH_RATE`` x the
-    distance while a load has carried the motor past the target, and stays within
-    ``1 / kp`` counts of ``position`` (the error at which the duty saturates): a setpoint
-    that ran ahead of a motor that cannot follow would be reached at full speed.
+    It moves at most ``max_speed`` counts/s and ``APPROACH_RATE`` x the distance left (but
+    at least ``CREEP_SPEED``), the distance being the smaller of the setpoint's and the
+    motor's (``position`` + ``velocity`` x ``PREDICT_S``; it waits while the motor is there
+    already), backs off at ``APPROACH_RATE`` x the distance while a load has carried the
+    motor past the target, and stays within ``1 / kp`` counts of ``position`` (the error at
+    which the duty saturates): a setpoint that ran ahead of a motor that cannot follow would
+    be reached at full speed.
     """
     to_go = target - setpoint
     way = 1.0 if to_go >= 0 else -1.0
     left = min(abs(to_go), max(0.0, way * (target - position - velocity * PREDICT_S)))
-    step = min(max_speed * dt, left * APPROACH_RATE * dt)
-    if abs(to_go) <= max(step, SNAP_COUNTS):
+    step = min(max_speed * dt, max(left * APPROACH_RATE * dt, min(left, CREEP_SPEED * dt)))
+    if abs(to_go) <= step:
         setpoint = float(target)
     elif way * (position - target) > 0:  # carried past the target: back off to bring it in
         setpoint -= (position - target) * APPROACH_RATE * dt

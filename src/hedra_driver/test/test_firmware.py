@@ -411,7 +411,7 @@ def test_real_build_drives_the_bridges_as_documented(firmware):
         assert c.request(p.Enable(0b0011)) == p.Ack(p.ENABLE)
         c.request(p.SetTargets((30, -30, 0, 0)))
         t0 = c.status().uptime_ms
-        # setpoints there: they slow into the target, within 0.5 count after ~0.2 s
+        # setpoints there: they slow into the target (30 counts take ~0.2 s)
         c.wait_for(lambda s: s.uptime_ms > t0 + 400)
         out = b.outputs()
         assert out[0] == {'dir': 0, 'd2': 1, 'en': 1, 'pwm': 120, 'top': 400}, out

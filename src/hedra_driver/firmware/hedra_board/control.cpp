@@ -14,6 +14,7 @@ static const float kDt = 1.0f / HEDRA_LOOP_HZ;
 // The setpoint slows into its target: at most HEDRA_APPROACH_RATE x the distance left per
 // second (a first-order approach, 50 ms), so the motor arrives without overshoot.
 static const float kApproachStep = HEDRA_APPROACH_RATE * kDt;
+static const float kCreepStep = HEDRA_CREEP_SPEED * kDt;
 static const uint16_t kOvercurrentTicks = (uint32_t)HEDRA_OVERCURRENT_MS * HEDRA_LOOP_HZ / 1000;
 static const uint16_t kStallTicks = (uint32_t)HEDRA_STALL_MS * HEDRA_LOOP_HZ / 1000;
 
@@ -203,12 +204,15 @@ static void regulate(uint8_t m)
   const int32_t past = up ? mo.position - target : target - mo.position;
   float max_step = 0.0f;  // the motor is there already: wait
   if (left > 0) {
-    max_step = (float)left;
-    if (max_step > dist) max_step = dist;
-    max_step *= kApproachStep;
+    float near = (float)left;
+    if (near > dist) near = dist;
+    max_step = near * kApproachStep;
+    // At least HEDRA_CREEP_SPEED (no farther than the distance left), so that it gets there:
+    // a jump onto the target over the last fraction of a count kicked the motor.
+    if (max_step < kCreepStep) max_step = (near < kCreepStep) ? near : kCreepStep;
     if (max_step > mo.speed_step) max_step = mo.speed_step;
   }
-  if (dist <= max_step || dist <= HEDRA_SNAP_COUNTS) {
+  if (dist <= max_step) {
     mo.setpoint = target_f;
   } else if (past > 0) {
     // A load carried the motor past the target: the setpoint backs off to bring it in.
