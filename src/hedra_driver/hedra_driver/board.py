@@ -29,7 +29,7 @@ PREDICT_S = 1.0 / 32  # s (31 ms; the firmware shifts the speed by 5 bits)
 
 
 def next_setpoint(setpoint: float, target: int, position: int, max_speed: float, kp: float,
-                  dt: float, velocity: float = 0.0) -> float:
+                  dt: float, velocity: float = 0.0, approach: int = 0) -> float:
     """
     Return the setpoint one loop period on: toward ``target``, never past it.
 
@@ -39,15 +39,21 @@ def next_setpoint(setpoint: float, target: int, position: int, max_speed: float,
     already), backs off at ``APPROACH_RATE`` x the distance while a load has carried the
     motor past the target, and stays within ``1 / kp`` counts of ``position`` (the error at
     which the duty saturates): a setpoint that ran ahead of a motor that cannot follow would
-    be reached at full speed.
+    be reached at full speed.  The motor's distance counts only while the setpoint moves the
+    way the motor set out to the target (``approach``, the sign of target - position when
+    the target was set): a target set between the setpoint and a motor that an object holds
+    back (a gripper squeezing) is no motor carried past it.
     """
     to_go = target - setpoint
     way = 1.0 if to_go >= 0 else -1.0
-    left = min(abs(to_go), max(0.0, way * (target - position - velocity * PREDICT_S)))
+    ahead = approach == way
+    left = abs(to_go)
+    if ahead:
+        left = min(left, max(0.0, way * (target - position - velocity * PREDICT_S)))
     step = min(max_speed * dt, max(left * APPROACH_RATE * dt, min(left, CREEP_SPEED * dt)))
     if abs(to_go) <= step:
         setpoint = float(target)
-    elif way * (position - target) > 0:  # carried past the target: back off to bring it in
+    elif ahead and way * (position - target) > 0:  # carried past it: back off to bring it in
         setpoint -= (position - target) * APPROACH_RATE * dt
     else:
         setpoint += way * step
@@ -57,7 +63,7 @@ def next_setpoint(setpoint: float, target: int, position: int, max_speed: float,
     return setpoint
 
 
-def holding(setpoint: float, target: int, position: int) -> bool:
+def holding(setpoint: float, target: int, position: int, approach: int = 0) -> bool:
     """
     Return whether the position loop holds, so that its integral may run.
 
@@ -65,7 +71,10 @@ def holding(setpoint: float, target: int, position: int) -> bool:
     before it (a load carried it there; the setpoint waits).  While the setpoint moves, the
     error is mostly the lag behind it; integrating that winds up into an overshoot.
     """
-    return setpoint == target or (target - setpoint) * (target - position) <= 0.0
+    if setpoint == target:
+        return True
+    way = 1 if target > setpoint else -1
+    return approach == way and way * (position - target) >= 0
 
 
 @dataclass
@@ -74,6 +83,7 @@ class MotorState:
 
     enabled: bool = False
     target: int = 0
+    approach: int = 0  # sign of target - position when the target was set (0: none)
     setpoint: float = 0.0
     integral: float = 0.0
     prev_error: float = 0.0
@@ -227,6 +237,8 @@ class BoardLogic:
             if not m.min_pos <= t <= m.max_pos:
                 return p.NACK_OUT_OF_RANGE
         for i, (m, t) in enumerate(zip(self.motors, msg.targets)):
+            if t != m.target:
+                m.approach = (t > m.position) - (t < m.position)
             m.target = t
             m.cmd_speed = msg.max_speeds[i] if msg.max_speeds else 0
             m.cmd_current = msg.max_currents[i] if msg.max_currents else 0
@@ -241,6 +253,7 @@ class BoardLogic:
         for m in selected:
             if not m.enabled:
                 m.target = m.position
+                m.approach = 0
                 m.setpoint = float(m.position)
                 m.integral = 0.0
                 m.prev_error = 0.0
@@ -266,6 +279,7 @@ class BoardLogic:
             m.offset = m.raw
             m.position = 0
             m.target = 0
+            m.approach = 0
             m.setpoint = 0.0
             m.history.clear()
         return None
@@ -399,10 +413,10 @@ class BoardLogic:
 
     def _control(self, m: MotorState, dt: float) -> float:
         m.setpoint = next_setpoint(m.setpoint, m.target, m.position, m.cmd_speed or m.max_speed,
-                                   m.kp, dt, m.velocity)
+                                   m.kp, dt, m.velocity, m.approach)
         error = m.setpoint - m.position
         integral = m.integral
-        if holding(m.setpoint, m.target, m.position):
+        if holding(m.setpoint, m.target, m.position, m.approach):
             integral += error * dt
         if m.ki > 0:
             bound = m.i_limit / m.ki

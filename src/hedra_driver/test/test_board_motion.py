@@ -129,3 +129,25 @@ def test_setpoint_never_passes_its_target_and_waits_for_the_motor():
     for _ in range(100):
         sp = next_setpoint(sp, 1000, 0, 1e6, 0.01, 0.001)
     assert sp == pytest.approx(100.0)
+
+
+def test_target_set_between_the_setpoint_and_a_blocked_motor_is_gone_to():
+    """
+    A gripper squeezing an object: the host lowers the target below the setpoint.
+
+    The motor, held back by the object, is on the far side of the new target from the
+    setpoint, as a motor carried past a target by a load would be; but it set out toward
+    the target, so the setpoint goes to the target (duty kp x 50) rather than wait there
+    and squeeze at full duty (the first version of the waiting setpoint latched
+    OVERCURRENT in hedra_gripper's soft-ball grasp).
+    """
+    plant = DCMotorPlant()
+    plant.stalled = True  # the object
+    board = BoardLogic([plant], now=0.0)
+    assert request(board, p.SetLimits(0, -1500, 2500, 3000, 5000), 0.0) == p.Ack(p.SET_LIMITS)
+    assert request(board, p.Enable(1), 0.0) == p.Ack(p.ENABLE)
+    move(board, [200], 0.3)
+    assert board.motors[0].setpoint == pytest.approx(100.0)  # 1/kp ahead of the motor
+    move(board, [50], 0.3, t=0.3)
+    m = board.motors[0]
+    assert m.setpoint == 50.0 and m.duty == pytest.approx(0.5, abs=0.01), (m.setpoint, m.duty)

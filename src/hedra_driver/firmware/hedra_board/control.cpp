@@ -78,6 +78,7 @@ void motor_enable(uint8_t m)
   const int32_t pos = hal_encoder_read(m);
   mo.position = pos;
   mo.target = pos;
+  mo.approach = 0;
   mo.setpoint = (float)pos;
   mo.integral = 0.0f;
   mo.prev_error = 0.0f;
@@ -119,6 +120,7 @@ void motor_zero(uint8_t m)
   hal_encoder_write(m, 0);
   mo.position = 0;
   mo.target = 0;
+  mo.approach = 0;
   mo.setpoint = 0.0f;
   for (uint8_t i = 0; i < HEDRA_VEL_WINDOW; i++) mo.vel_hist[i] = 0;
   mo.velocity = 0;
@@ -193,19 +195,23 @@ static void regulate(uint8_t m)
   // slows by is the smaller of its own and the motor's (its position 2^-HEDRA_PREDICT_SHIFT
   // s ahead at its measured speed): a load pulling the motor along (a cable tension on
   // an unwinding spool) carries it ahead of the setpoint, which then waits rather than bring
-  // it in too fast.  Integer arithmetic where it can be: AVR floats are slow.
+  // it in too fast.  The motor's distance counts only while the setpoint moves the way the
+  // motor set out to the target (approach): a target set between the setpoint and a motor
+  // an object holds back (a gripper squeezing) is no motor carried past it.  Integer
+  // arithmetic where it can be: AVR floats are slow.
   const int32_t target = mo.target;
   const float target_f = (float)target;
   const float to_go = target_f - mo.setpoint;
   const float dist = fabsf(to_go);
   const bool up = to_go >= 0.0f;
+  const bool along = mo.approach == (up ? 1 : -1);
   const int32_t ahead = mo.position + (mo.velocity >> HEDRA_PREDICT_SHIFT);
   const int32_t left = up ? target - ahead : ahead - target;
-  const int32_t past = up ? mo.position - target : target - mo.position;
+  const int32_t past = !along ? -1 : (up ? mo.position - target : target - mo.position);
   float max_step = 0.0f;  // the motor is there already: wait
-  if (left > 0) {
-    float near = (float)left;
-    if (near > dist) near = dist;
+  if (left > 0 || !along) {
+    float near = dist;
+    if (along && (float)left < near) near = (float)left;
     max_step = near * kApproachStep;
     // At least HEDRA_CREEP_SPEED (no farther than the distance left), so that it gets there:
     // a jump onto the target over the last fraction of a count kicked the motor.
