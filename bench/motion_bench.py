@@ -208,13 +208,17 @@ def run_sim(goals, paths, count, wait_after=0.0, diagnose=False, tension_toleran
         holder['c'] = Client(context)
         return holder['c']
     loaded = {'reply_timeout': 0.25, 'retries': 4, 'watchdog_ms': 2000}
+    # motion_node likewise (test_moveto_sim's values): a 0.63 s gap in the joint states of
+    # the shared machine ended a goal ABORTED "link lost" at the default 0.5 s
+    loaded_motion = {'state_timeout': 2.0, 'estimate_timeout': 2.0}
     estimate = {'branch_residual': branch_residual}
     if damping_model:
         from hedra_sim.closed_loop import twin_damping
         estimate.update(twin_damping('prototype'))
     graph = HedraGraph('prototype', 'sim', enable=True, extra_nodes=[make_client],
                        overrides={'driver_node': loaded,
-                                  'motion_node': {'tension_tolerance': tension_tolerance,
+                                  'motion_node': {**loaded_motion,
+                                                  'tension_tolerance': tension_tolerance,
                                                   'settle_time': settle_time,
                                                   'settle_gain': settle_gain,
                                                   'settle_timeout': settle_timeout},
