@@ -113,7 +113,13 @@ estimate_node:
                                 # on another branch; 0 = off (the tensions from the motor
                                 # currents must match the model: the simulation, not hardware)
     branch_time: 3.0            # s the residual must last with the motors still (estimate)
-    still_speed: 0.0001         # m/s, slower actuators stand still (estimate)
+    still_speed: 0.0005         # m/s, slower actuators stand still (a holding motor reads
+                                # 0 or one encoder step per sample) (estimate)
+    body_damping: [0.0]         # N s/m per free body (one value: all); 0 = no damping
+                                # model of the lagging bodies: not measured on the
+                                # robot (the simulation passes its own) (estimate)
+    body_angular_damping: [0.0]  # N m s/rad per free body (one value: all) (estimate)
+    cable_damping_ratio: 0.0    # damping model: cable stretch-rate damping (estimate)
 
 motion_node:
   ros__parameters:
@@ -133,6 +139,8 @@ motion_node:
     settle_gain: 0.0            # 1/s, integral correction of the end's commands by the
                                 # encoders' error while settling; 0 = none (motion)
     max_settle_correction: 0.002  # m, bound of that correction (motion)
+    still_speed: 0.0005         # m/s, that correction integrates only while every
+                                # actuator is slower (motion)
     max_path_deviation: 0.01    # m off the planned path before ABORTED (motion)
     default_speed_scale: 0.3    # of the cable speeds for a goal giving 0: at 1.0 the simulated
                                 # prototype ends a 42 deg bend on another branch (motion)
