@@ -19,62 +19,28 @@ from hedra_driver import protocol as p
 # (a first-order approach, time constant 50 ms, well below the position loop's own), so the
 # motor arrives without the overshoot of a setpoint that stops dead at full speed.
 APPROACH_RATE = 20.0  # 1/s
-# ... but at least CREEP_SPEED (and no farther than the motor's distance left), so that it
-# gets there: a jump onto the target over the last fraction of a count kicked the motor.
-CREEP_SPEED = 10.0  # counts/s
-# The distance left is also the motor's, PREDICT_S ahead at its measured speed: a load that
-# pulls the motor along (a cable tension on an unwinding spool) carries it ahead of the
-# setpoint, and a setpoint that slowed only by its own distance would bring it in too fast.
-PREDICT_S = 1.0 / 32  # s (31 ms; the firmware shifts the speed by 5 bits)
+SNAP_COUNTS = 0.5  # the setpoint jumps onto the target from closer than this
 
 
 def next_setpoint(setpoint: float, target: int, position: int, max_speed: float, kp: float,
-                  dt: float, velocity: float = 0.0, approach: int = 0) -> float:
+                  dt: float) -> float:
     """
     Return the setpoint one loop period on: toward ``target``, never past it.
 
-    It moves at most ``max_speed`` counts/s and ``APPROACH_RATE`` x the distance left (but
-    at least ``CREEP_SPEED``), the distance being the smaller of the setpoint's and the
-    motor's (``position`` + ``velocity`` x ``PREDICT_S``; it waits while the motor is there
-    already), backs off at ``APPROACH_RATE`` x the distance while a load has carried the
-    motor past the target, and stays within ``1 / kp`` counts of ``position`` (the error at
-    which the duty saturates): a setpoint that ran ahead of a motor that cannot follow would
-    be reached at full speed.  The motor's distance counts only while the setpoint moves the
-    way the motor set out to the target (``approach``, the sign of target - position when
-    the target was set): a target set between the setpoint and a motor that an object holds
-    back (a gripper squeezing) is no motor carried past it.
+    It moves at most ``max_speed`` counts/s and ``APPROACH_RATE`` x the distance left, and
+    stays within ``1 / kp`` counts of ``position`` (the error at which the duty saturates): a
+    setpoint that ran ahead of a motor that cannot follow would be reached at full speed.
     """
     to_go = target - setpoint
-    way = 1.0 if to_go >= 0 else -1.0
-    ahead = approach == way
-    left = abs(to_go)
-    if ahead:
-        left = min(left, max(0.0, way * (target - position - velocity * PREDICT_S)))
-    step = min(max_speed * dt, max(left * APPROACH_RATE * dt, min(left, CREEP_SPEED * dt)))
-    if abs(to_go) <= step:
+    step = min(max_speed * dt, abs(to_go) * APPROACH_RATE * dt)
+    if abs(to_go) <= max(step, SNAP_COUNTS):
         setpoint = float(target)
-    elif ahead and way * (position - target) > 0:  # carried past it: back off to bring it in
-        setpoint -= (position - target) * APPROACH_RATE * dt
     else:
-        setpoint += way * step
+        setpoint += math.copysign(step, to_go)
     if kp > 0.0:
         lead = 1.0 / kp
         setpoint = max(position - lead, min(position + lead, setpoint))
     return setpoint
-
-
-def holding(setpoint: float, target: int, position: int, approach: int = 0) -> bool:
-    """
-    Return whether the position loop holds, so that its integral may run.
-
-    It holds while the setpoint is on the target, or while the motor has reached the target
-    before it (a load carried it there; the setpoint waits).  While the setpoint moves, the
-    error is mostly the lag behind it; integrating that winds up into an overshoot.
-    """
-    if setpoint == target:
-        return True
-    way = 1 if target > setpoint else -1
-    return approach == way and way * (position - target) >= 0
 
 
 @dataclass
@@ -83,7 +49,6 @@ class MotorState:
 
     enabled: bool = False
     target: int = 0
-    approach: int = 0  # sign of target - position when the target was set (0: none)
     setpoint: float = 0.0
     integral: float = 0.0
     prev_error: float = 0.0
@@ -237,8 +202,6 @@ class BoardLogic:
             if not m.min_pos <= t <= m.max_pos:
                 return p.NACK_OUT_OF_RANGE
         for i, (m, t) in enumerate(zip(self.motors, msg.targets)):
-            if t != m.target:
-                m.approach = (t > m.position) - (t < m.position)
             m.target = t
             m.cmd_speed = msg.max_speeds[i] if msg.max_speeds else 0
             m.cmd_current = msg.max_currents[i] if msg.max_currents else 0
@@ -253,7 +216,6 @@ class BoardLogic:
         for m in selected:
             if not m.enabled:
                 m.target = m.position
-                m.approach = 0
                 m.setpoint = float(m.position)
                 m.integral = 0.0
                 m.prev_error = 0.0
@@ -279,7 +241,6 @@ class BoardLogic:
             m.offset = m.raw
             m.position = 0
             m.target = 0
-            m.approach = 0
             m.setpoint = 0.0
             m.history.clear()
         return None
@@ -413,29 +374,19 @@ class BoardLogic:
 
     def _control(self, m: MotorState, dt: float) -> float:
         m.setpoint = next_setpoint(m.setpoint, m.target, m.position, m.cmd_speed or m.max_speed,
-                                   m.kp, dt, m.velocity, m.approach)
+                                   m.kp, dt)
         error = m.setpoint - m.position
-        integral = m.integral
-        if holding(m.setpoint, m.target, m.position, m.approach):
-            integral += error * dt
+        if m.setpoint == m.target:  # integrate while holding, not while moving (windup)
+            m.integral += error * dt
         if m.ki > 0:
             bound = m.i_limit / m.ki
-            integral = max(-bound, min(bound, integral))
+            m.integral = max(-bound, min(bound, m.integral))
         else:
-            integral = 0.0
+            m.integral = 0.0
         derivative = (error - m.prev_error) / dt
         m.prev_error = error
-        duty = m.kp * error + m.ki * integral + m.kd * derivative
-        if abs(duty) >= 1.0 and (duty > 0) == (error > 0):
-            integral = m.integral  # anti-windup: not further into saturation
-        m.integral = integral
+        duty = m.kp * error + m.ki * m.integral + m.kd * derivative
         duty = max(-1.0, min(1.0, duty))
-        # At a travel limit the loop drives only back inside: an integral or a load's
-        # transient never pushes the motor past it.
-        if m.position >= m.max_pos:
-            duty = min(duty, 0.0)
-        if m.position <= m.min_pos:
-            duty = max(duty, 0.0)
         m.loop_output = duty
         # Current limit: scale the duty down while the current is above the limit and let
         # the scale recover (at 2 /s) while it is below.

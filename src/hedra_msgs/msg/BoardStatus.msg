@@ -8,7 +8,7 @@ uint8 LINK_CONNECTED=2     # handshake done, status frames arriving
 uint16 FAULT_DRIVER=1        # MC33926 status flag (SF) asserted
 uint16 FAULT_OVERCURRENT=2   # current above its limit
 uint16 FAULT_STALL=4         # commanded motion but no encoder motion
-uint16 FAULT_TRAVEL_LIMIT=8  # position more than 50 counts outside the travel limits
+uint16 FAULT_TRAVEL_LIMIT=8  # position outside the travel limits
 uint16 FAULT_WATCHDOG=16     # no valid frame from the host within the watchdog period
 uint16 FAULT_ENCODER=32      # implausible encoder reading
 

@@ -117,10 +117,8 @@ def test_counts_wind_rest_lengths_and_tension_makes_current(paper_world, paper_s
         assert abs(status.motors[c.motor].position - targets[c.motor]) <= 2
         amps = status.motors[c.motor].current_ma / 1000.0
         if host.logic.motors[c.motor].duty != 0.0:
-            # Holding against the tension: current = free + tension / tension_per_amp, give
-            # or take one count of P error (kp x stall current = 16 mA: a motor resting near
-            # a count boundary reads one count off now and then).
-            assert amps == pytest.approx(c.free_current + tensions[name] / tpa, abs=0.02)
+            # Holding against the tension: current = free + tension / tension_per_amp.
+            assert amps == pytest.approx(c.free_current + tensions[name] / tpa, abs=0.01)
             driven += 1
         else:
             # Bridge off (loop exactly on target): the 156:1 gearbox holds the tension
@@ -243,67 +241,39 @@ def test_gripper_and_object_commands():
         board.stop()
 
 
-def _full_speed_move(host, targets, seconds=3.0):
-    """Send ``targets``; return each cable motor's worst count past its target (0: none)."""
-    start = [m.position for m in host.logic.motors]
-    host.send(p.SetTargets(tuple(targets)))
-    worst = {a.motor: 0 for a in host.world.calibration.cable_actuators()}
-    for step in range(int(round(seconds / 0.01))):
-        host.now += 0.01
-        host.send(p.GetStatus()) if step % 5 == 0 else host.logic.advance(host.now)
-        for i in worst:
-            way = 1 if targets[i] >= start[i] else -1
-            worst[i] = max(worst[i], way * (host.logic.motors[i].position - targets[i]))
-    return worst, max(abs(targets[i] - start[i]) for i in worst)
-
-
-@pytest.mark.parametrize('loop_hz,ki', [(250, 0.05), (500, 0.05), (250, 0.0)])
-def test_full_speed_moves_stop_within_3_counts_of_their_targets(proto_solver, loop_hz, ki):
+def test_full_speed_moves_stop_within_3_counts_of_their_targets(proto_solver):
     """
-    Full-speed moves to IK poses, the first right after ENABLE, stop within 3 counts.
+    From a held pose, full-speed moves to the next IK pose stop within 3 counts of it.
 
     A setpoint that stopped dead at the target, and an integral that wound up during the move,
-    left them 10-25 counts past it.  On the first move after ENABLE the integral is empty, and
-    a tendon pulling an unwinding motor carried it load/kp (9 counts) past until the integral
-    built up; the setpoint now waits for a motor that a load carries ahead of it.  Then each
-    cable motor goes to a travel limit set 300 counts away (the unwinding ones to min_pos,
-    pulled toward it by their tendons) and does not pass it.  With ki = 0 (the prototype's
-    configured gains) a tendon held an unwinding motor 7-12 counts past for good; now at most
-    1 count past a limit, for a moment, and a winding motor stops short by load/kp (no
-    integral to hold the tension).
+    left them 10-25 counts past it.  (The first move after ENABLE starts with an empty
+    integral: a tendon's pull may carry an unwinding motor load/kp past until it builds.)
     """
     world = SimRobot('prototype')
-    host = Host(world, loop_hz=loop_hz)
+    host = Host(world)
     cal = world.calibration
     host.run(0.2)
-    limits = {}
     for act in cal.cable_actuators():
-        limits[act.motor] = int(act.speed_to_counts(act.max_cable_speed)), act.count_limits
+        speed = int(act.speed_to_counts(act.max_cable_speed))
         lo, hi = act.count_limits
-        assert isinstance(host.send(p.SetLimits(act.motor, lo, hi, limits[act.motor][0], 2000)),
-                          p.Ack)
-    assert isinstance(host.send(p.SetGains(p.ALL_MOTORS, 0.01, ki, 0.0, 1.0)), p.Ack)
-    assert isinstance(host.send(p.Enable(p.mask_of(range(len(world.plants))))), p.Ack)
+        assert isinstance(host.send(p.SetLimits(act.motor, lo, hi, speed, 2000)), p.Ack)
     shapes = [(20.0, 30.0), (45.0, 30.0), (30.0, 200.0), (10.0, 100.0), (0.0, 0.0)]
     past, moved = [], []
-    for bend, direction in shapes:
+    for k, (bend, direction) in enumerate(shapes):
         targets = _targets(world, shape_goal(proto_solver, (bend, direction, 0.0, 0.0))
                            .actuator_rest_lengths)
-        worst, distance = _full_speed_move(host, targets)
-        if ki:
-            assert all(abs(host.logic.motors[i].position - targets[i]) <= 2 for i in worst)
-        past.append(worst)
-        moved.append(distance)
+        start = [m.position for m in host.logic.motors]
+        host.start(targets) if k == 0 else host.send(p.SetTargets(tuple(targets)))
+        worst = {a.motor: 0 for a in cal.cable_actuators()}
+        for step in range(300):
+            host.now += 0.01
+            host.send(p.GetStatus()) if step % 5 == 0 else host.logic.advance(host.now)
+            for i in worst:
+                way = 1 if targets[i] >= start[i] else -1
+                worst[i] = max(worst[i], way * (host.logic.motors[i].position - targets[i]))
+        assert all(abs(host.logic.motors[i].position - targets[i]) <= 2 for i in worst)
+        if k:
+            past.append(worst)
+            moved.append(max(abs(targets[i] - start[i]) for i in worst))
     assert min(moved) > 50, f'real moves: {moved}'
     assert max(max(w.values()) for w in past) <= 3, f'counts past the target: {past}'
-    # Into travel limits: motor 1 winds to its max_pos, the others unwind to their min_pos.
-    targets = [m.position for m in host.logic.motors]
-    for i, (speed, (lo, hi)) in limits.items():
-        way = 1 if i == 1 else -1
-        targets[i] += way * 300
-        bounds = (lo, targets[i]) if way > 0 else (targets[i], hi)
-        assert isinstance(host.send(p.SetLimits(i, *bounds, speed, 2000)), p.Ack)
-    worst, _ = _full_speed_move(host, targets)
-    assert max(worst.values()) <= (0 if ki else 1), f'counts past a travel limit: {worst}'
-    assert all(host.logic.motors[i].position - targets[i] == 0 for i in worst if i != 1)
-    assert all(host.logic.motors[i].faults == 0 for i in worst)

@@ -41,10 +41,7 @@
 #define HEDRA_TRAVEL_MARGIN 50
 #define HEDRA_AT_TARGET_COUNTS 2
 #define HEDRA_APPROACH_RATE 20.0f  // 1/s: the setpoint's speed limit per count still to go
-#define HEDRA_CREEP_SPEED 10.0f    // counts/s: the setpoint's approach never slower than this
-#define HEDRA_PREDICT_SHIFT 5      // 2^-5 s = 31 ms: the motor's distance left is taken this
-                                   // far ahead at its measured speed (a shift: AVR multiplies
-                                   // of 32 bits are slow)
+#define HEDRA_SNAP_COUNTS 0.5f     // the setpoint jumps onto the target from closer than this
 // Fastest possible motor speed: the 20D free-runs at about 9000 rpm at 6 V = 3000 counts/s;
 // 4000 leaves margin. An encoder step above 4x the motion possible in one loop period
 // (4 * 4000 / 500 = 32 counts) is an ENCODER fault.

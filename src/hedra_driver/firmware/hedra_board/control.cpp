@@ -14,7 +14,6 @@ static const float kDt = 1.0f / HEDRA_LOOP_HZ;
 // The setpoint slows into its target: at most HEDRA_APPROACH_RATE x the distance left per
 // second (a first-order approach, 50 ms), so the motor arrives without overshoot.
 static const float kApproachStep = HEDRA_APPROACH_RATE * kDt;
-static const float kCreepStep = HEDRA_CREEP_SPEED * kDt;
 static const uint16_t kOvercurrentTicks = (uint32_t)HEDRA_OVERCURRENT_MS * HEDRA_LOOP_HZ / 1000;
 static const uint16_t kStallTicks = (uint32_t)HEDRA_STALL_MS * HEDRA_LOOP_HZ / 1000;
 
@@ -78,7 +77,6 @@ void motor_enable(uint8_t m)
   const int32_t pos = hal_encoder_read(m);
   mo.position = pos;
   mo.target = pos;
-  mo.approach = 0;
   mo.setpoint = (float)pos;
   mo.integral = 0.0f;
   mo.prev_error = 0.0f;
@@ -120,7 +118,6 @@ void motor_zero(uint8_t m)
   hal_encoder_write(m, 0);
   mo.position = 0;
   mo.target = 0;
-  mo.approach = 0;
   mo.setpoint = 0.0f;
   for (uint8_t i = 0; i < HEDRA_VEL_WINDOW; i++) mo.vel_hist[i] = 0;
   mo.velocity = 0;
@@ -191,40 +188,14 @@ static void regulate(uint8_t m)
   Motor &mo = g_motor[m];
   // Speed limit: slew the setpoint toward the target, slowing into it (never past it), and
   // keep it within 1/kp of the position (where the duty saturates): a setpoint that ran
-  // ahead of a motor that cannot follow would be reached at full speed.  The distance it
-  // slows by is the smaller of its own and the motor's (its position 2^-HEDRA_PREDICT_SHIFT
-  // s ahead at its measured speed): a load pulling the motor along (a cable tension on
-  // an unwinding spool) carries it ahead of the setpoint, which then waits rather than bring
-  // it in too fast.  The motor's distance counts only while the setpoint moves the way the
-  // motor set out to the target (approach): a target set between the setpoint and a motor
-  // an object holds back (a gripper squeezing) is no motor carried past it.  Integer
-  // arithmetic where it can be: AVR floats are slow.
-  const int32_t target = mo.target;
-  const float target_f = (float)target;
-  const float to_go = target_f - mo.setpoint;
+  // ahead of a motor that cannot follow would be reached at full speed.
+  const float to_go = (float)mo.target - mo.setpoint;
   const float dist = fabsf(to_go);
-  const bool up = to_go >= 0.0f;
-  const bool along = mo.approach == (up ? 1 : -1);
-  const int32_t ahead = mo.position + (mo.velocity >> HEDRA_PREDICT_SHIFT);
-  const int32_t left = up ? target - ahead : ahead - target;
-  const int32_t past = !along ? -1 : (up ? mo.position - target : target - mo.position);
-  float max_step = 0.0f;  // the motor is there already: wait
-  if (left > 0 || !along) {
-    float near = dist;
-    if (along && (float)left < near) near = (float)left;
-    max_step = near * kApproachStep;
-    // At least HEDRA_CREEP_SPEED (no farther than the distance left), so that it gets there:
-    // a jump onto the target over the last fraction of a count kicked the motor.
-    if (max_step < kCreepStep) max_step = (near < kCreepStep) ? near : kCreepStep;
-    if (max_step > mo.speed_step) max_step = mo.speed_step;
-  }
-  if (dist <= max_step) {
-    mo.setpoint = target_f;
-  } else if (past > 0) {
-    // A load carried the motor past the target: the setpoint backs off to bring it in.
-    const float back = (float)past * kApproachStep;
-    mo.setpoint += up ? -back : back;
-  } else if (up) {
+  float max_step = dist * kApproachStep;
+  if (max_step > mo.speed_step) max_step = mo.speed_step;
+  if (dist <= max_step || dist <= HEDRA_SNAP_COUNTS) {
+    mo.setpoint = (float)mo.target;
+  } else if (to_go > 0.0f) {
     mo.setpoint += max_step;
   } else {
     mo.setpoint -= max_step;
@@ -237,15 +208,13 @@ static void regulate(uint8_t m)
 
   // PID on the position error, duty in -1..1.
   const float e = mo.setpoint - (float)mo.position;
-  const float prev_error = mo.prev_error;
+  const float de = (e - mo.prev_error) * HEDRA_LOOP_HZ;
   mo.prev_error = e;
   float integral = mo.integral;
   if (mo.ki > 0.0f) {
-    // Integrate while holding: the setpoint on the target, or the motor at or past the
-    // target before it (carried there by a load; the setpoint waits).  While the setpoint
-    // moves the error is mostly the lag behind it, which would wind up into an overshoot;
-    // the held value carries over to the next move.
-    if (mo.setpoint == target_f || past >= 0) integral += e * kDt;
+    // Integrate while holding the target, not while moving to it (that wound up into an
+    // overshoot); the held value carries over to the next move.
+    if (mo.setpoint == (float)mo.target) integral += e * kDt;
     const float lim = mo.i_bound;   // i_limit / ki: |ki * integral| <= i_limit
     if (integral > lim) integral = lim;
     if (integral < -lim) integral = -lim;
@@ -254,7 +223,7 @@ static void regulate(uint8_t m)
   }
   float u = mo.kp * e;  // the unused terms cost nothing (AVR floats are slow)
   if (mo.ki > 0.0f) u += mo.ki * integral;
-  if (mo.kd > 0.0f) u += mo.kd * ((e - prev_error) * HEDRA_LOOP_HZ);
+  if (mo.kd > 0.0f) u += mo.kd * de;
   bool saturated = false;
   if (u >= 1.0f || u <= -1.0f) {
     saturated = true;
@@ -263,12 +232,6 @@ static void regulate(uint8_t m)
     u = (u > 0.0f) ? 1.0f : -1.0f;
   }
   mo.integral = integral;
-  // At a travel limit the loop drives only back inside: an integral or a load's transient
-  // never pushes the motor past it.
-  if ((mo.position >= mo.max_pos && !signbit(u)) || (mo.position <= mo.min_pos && signbit(u))) {
-    u = 0.0f;
-    saturated = false;
-  }
 
   // Current limit: an integral controller on the duty scale holds the current at 90 % of
   // max_current at most (so that a limited motor does not sit at the OVERCURRENT threshold).

@@ -26,7 +26,6 @@ struct Motor {
   uint16_t max_speed, max_current;
   // Command.
   int32_t target;
-  int8_t approach;       // sign of target - position when the target was set (0: none)
   uint16_t frame_speed, frame_current;  // per-SET_TARGETS overrides, 0 = use limits
   // Effective limits (motor_limits_changed): setpoint step per period, current and 1/current.
   float speed_step;

@@ -30,10 +30,6 @@ static const float kTau = 0.015f;          // s
 static const float kFrictionMa = 20.0f;     // Coulomb
 static const float kViscousMa = 130.0f;     // at kFreeSpeed
 static const float kOverloadMa = 2500.0f;   // external torque of the overload input
-// The load input: ADC4 + m carries 2500 mV + the load in mA of motor current (AVcc 5 V).
-static const float kLoadMaPerLsb = 5000.0f / 1023.0f;
-static const float kLoadZeroMa = 2500.0f;
-static const float kLoadDeadbandMa = 5.0f;  // one LSB: 2500 mV reads as 0
 // The plant is integrated every second loop period (250 Hz): its float arithmetic would
 // otherwise take a third of the MCU that the real board spends on the control loop.
 static const uint8_t kPlantDivider = 2;
@@ -48,8 +44,6 @@ struct Plant {
 };
 
 static Plant s_plant[HEDRA_MOTOR_COUNT];
-static float s_load_ma[HEDRA_MOTOR_COUNT];  // external torque, opposing positive motion
-static uint8_t s_load_motor;                // whose load the ADC is converting
 // Gray sequence of AB states for increasing counts (A leads B): 00 10 11 01.
 static const uint8_t kGray[4] = {0, 2, 3, 1};
 
@@ -61,24 +55,7 @@ void hal_init()
     pinMode(PIN_SIM_JAM[m], INPUT_PULLUP);
     pinMode(PIN_SIM_OVERLOAD[m], INPUT_PULLUP);
     g_enc_state[m] = kGray[0];
-    s_load_ma[m] = 0.0f;
   }
-  // The load inputs are sampled round robin, one conversion per plant step (not blocking).
-  s_load_motor = 0;
-  ADCSRA = _BV(ADEN) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
-  ADMUX = _BV(REFS0) | PIN_SIM_LOAD_CHANNEL[0];
-  ADCSRA |= _BV(ADSC);
-}
-
-static void sample_load()
-{
-  if (ADCSRA & _BV(ADSC)) return;  // still converting
-  float ma = (float)ADC * kLoadMaPerLsb - kLoadZeroMa;
-  if (ma < kLoadDeadbandMa && ma > -kLoadDeadbandMa) ma = 0.0f;
-  s_load_ma[s_load_motor] = ma;
-  s_load_motor = (uint8_t)((s_load_motor + 1) % HEDRA_MOTOR_COUNT);
-  ADMUX = _BV(REFS0) | PIN_SIM_LOAD_CHANNEL[s_load_motor];
-  ADCSRA |= _BV(ADSC);
 }
 
 int32_t hal_encoder_read(uint8_t m) { return encoder_read(m); }
@@ -129,8 +106,6 @@ static void step_motor(uint8_t m)
     drive = -(kLossPerSpeed - kStallPerSpeed) * p.speed;
   }
   if (digitalRead(PIN_SIM_OVERLOAD[m]) == LOW) drive -= kOverloadMa;
-  // The load input (a cable tension): the gearbox holds it while the outputs are off.
-  if (p.on) drive -= s_load_ma[m];
   if (p.speed > 0.0f) {
     drive -= kFrictionMa;
   } else if (p.speed < 0.0f) {
@@ -164,7 +139,6 @@ void hal_plant_step()
   static uint8_t phase;
   if (++phase < kPlantDivider) return;
   phase = 0;
-  sample_load();
   for (uint8_t m = 0; m < HEDRA_MOTOR_COUNT; m++) step_motor(m);
 }
 

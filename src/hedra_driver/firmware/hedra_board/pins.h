@@ -11,8 +11,7 @@
 // Other pins: D13 (PB7, the LED) is high while the position loop runs (scope it to see the
 // loop rate and load). Sim build only, inputs of the simulated plant driven by the simavr
 // runner (pulled up, active low): D49..D46 (PL0..PL3) "jam motor m" (blocks the shaft),
-// D45..D42 (PL4..PL7) "overload motor m" (an external torque back-drives the shaft),
-// A4..A7 "load of motor m" (an analog input: 2500 mV + a steady torque in mA of current).
+// D45..D42 (PL4..PL7) "overload motor m" (an external torque back-drives the shaft).
 //
 // Carrier wiring assumed: D1 tied to GND; IN1 is driven by 20 kHz PWM (Timer4/Timer3,
 // phase correct, TOP 400) and IN2 gives the direction, with the duty inverted in reverse,
@@ -42,8 +41,6 @@ static const uint8_t PIN_LOOP_LED = 13;
 // Simulated plant only.
 static const uint8_t PIN_SIM_JAM[HEDRA_MOTOR_COUNT] = {49, 48, 47, 46};
 static const uint8_t PIN_SIM_OVERLOAD[HEDRA_MOTOR_COUNT] = {45, 44, 43, 42};
-// ADC channel of motor m's load input: A4..A7 (2500 mV + the load in mA of motor current).
-static const uint8_t PIN_SIM_LOAD_CHANNEL[HEDRA_MOTOR_COUNT] = {4, 5, 6, 7};
 
 #define HEDRA_PWM_TOP 400   // 16 MHz / (2 * 400) = 20 kHz phase-correct PWM
 // 5000 mV / 1023 / 0.525 mV/mA = 9.310 mA/LSB, times 256.

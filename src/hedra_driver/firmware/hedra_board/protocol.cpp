@@ -134,12 +134,7 @@ static uint8_t handle_set_targets(uint8_t seq, const uint8_t *p, uint16_t len)
   const uint8_t *c = s + (speeds ? 2 * n : 0);
   for (uint8_t m = 0; m < n; m++) {
     Motor &mo = g_motor[m];
-    const int32_t target = (int32_t)get_u32(t + 4 * m);
-    if (target != mo.target) {
-      // The way the motor sets out to it (control.cpp: a motor carried past a target).
-      mo.approach = (target > mo.position) ? 1 : ((target < mo.position) ? -1 : 0);
-    }
-    mo.target = target;
+    mo.target = (int32_t)get_u32(t + 4 * m);
     mo.frame_speed = speeds ? get_u16(s + 2 * m) : 0;
     mo.frame_current = currents ? get_u16(c + 2 * m) : 0;
     motor_limits_changed(m);

@@ -24,10 +24,6 @@
  *                            jam M 0|1        block motor M's simulated shaft (1) or free it
  *                            stall M / unstall M            the same (mock board words)
  *                            overload M 0|1   external torque back-driving motor M's shaft
- *                            load M MA        a steady external torque on motor M's shaft
- *                                             worth MA mA of motor current (-2500 ... 2500;
- *                                             positive opposes positive motion), on ADC4+M
- *                                             as 2500 mV + MA (sim build; 0 = none)
  *                            fb M MV          motor M's current-sense (FB, ADC0+M) voltage, mV
  *                                             (0.525 V/A; real-pin build)
  *                            quad M N [HZ]    N quadrature steps (sign = direction) on motor
@@ -155,7 +151,6 @@ struct quad_gen {
 static struct quad_gen g_quad[MOTORS];
 static int g_overload[MOTORS];
 static uint32_t g_fb_mv[MOTORS]; /* MC33926 FB voltage on ADC0..3 (real-pin build), mV */
-static uint32_t g_load_mv[MOTORS] = {2500, 2500, 2500, 2500}; /* load inputs on ADC4..7 */
 static struct fault_event g_events[8];
 static int g_event_count;
 
@@ -300,8 +295,6 @@ static void drive_inputs(void)
     drive_port_n(kJamPort, bits, on, 2 * MOTORS, 1);
     for (int m = 0; m < MOTORS; m++)
         avr_raise_irq(avr_io_getirq(g_avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + m), g_fb_mv[m]);
-    for (int m = 0; m < MOTORS; m++)
-        avr_raise_irq(avr_io_getirq(g_avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC4 + m), g_load_mv[m]);
 }
 
 /* Fills the SRAM with a pattern: what the firmware never writes (above .bss, below the
@@ -456,8 +449,6 @@ static void command(char *line)
         }
     } else if (!strcmp(word, "fb") && args == 2 && motor_ok && v >= 0 && v <= 5000) {
         g_fb_mv[m] = (uint32_t)v;
-    } else if (!strcmp(word, "load") && args == 2 && motor_ok && v >= -2500 && v <= 2500) {
-        g_load_mv[m] = (uint32_t)(2500 + v);
     } else if (!strcmp(word, "overload") && args == 2 && motor_ok) {
         g_overload[m] = v != 0;
     } else if (!strcmp(word, "reset") || !strcmp(word, "reboot")) {
