@@ -13,6 +13,12 @@ set -u
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export PYTHONDONTWRITEBYTECODE=1
 rm -rf build/workspace_tests
+# See scripts/keep_awake.py: on these VMs an idle machine delays rclpy's callbacks; a graph
+# test (hedra-bringup on the mock board) got no command within 30 s on an idle VM once the
+# spinner was gone, and passed with it.
+python scripts/keep_awake.py &
+keep_awake=$!
+trap 'kill "$keep_awake" 2>/dev/null' EXIT
 mkdir -p build/workspace_tests
 
 echo "test: colcon test (every package)"
