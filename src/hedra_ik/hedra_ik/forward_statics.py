@@ -752,6 +752,17 @@ class ForwardStatics:
         inverse, info = dpotrs(chol, self._eye, lower=0)
         return inverse if info == 0 else None
 
+    def _step_many(self, rot, pos, live, steps):
+        """Clip each start's step as ``_clip`` does and apply it in place as ``_apply``."""
+        steps = steps.reshape(len(live), -1, 2, 3)
+        sq = np.einsum('bkij,bkij->bki', steps, steps).max(axis=1)
+        factor = np.minimum(1.0, np.minimum(
+            self.max_step / np.maximum(np.sqrt(sq[:, 0]), 1e-300),
+            self.max_rotation / np.maximum(np.sqrt(sq[:, 1]), 1e-300)))
+        steps = steps * factor[:, None, None, None]
+        pos[live, 1:] += steps[:, :, 0]
+        rot[live, 1:] = exp_so3(steps[:, :, 1]) @ rot[live, 1:]
+
     def _chord_returns_many(self, l0, act_l0, rot, pos, inverses, ee, tol, max_iter=12,
                             rate=0.5):
         """
@@ -785,15 +796,7 @@ class ForwardStatics:
             hist[live, 0] = hist[live, 1]
             hist[live, 1] = size
             steps = -np.einsum('bij,bj->bi', inverses[live], grads)
-            # the trust region of _clip, per start, and the update of _apply, batched
-            steps = steps.reshape(len(live), -1, 2, 3)
-            sq = np.einsum('bkij,bkij->bki', steps, steps).max(axis=1)
-            factor = np.minimum(1.0, np.minimum(
-                self.max_step / np.maximum(np.sqrt(sq[:, 0]), 1e-300),
-                self.max_rotation / np.maximum(np.sqrt(sq[:, 1]), 1e-300)))
-            steps = steps * factor[:, None, None, None]
-            pos[live, 1:] += steps[:, :, 0]
-            rot[live, 1:] = exp_so3(steps[:, :, 1]) @ rot[live, 1:]
+            self._step_many(rot, pos, live, steps)
         return out.tolist()
 
     def softest_mode(self, result):
@@ -847,15 +850,7 @@ class ForwardStatics:
                 return out
             live = [j for j, _ in keep]
             steps = dpotrs(chol, -np.array([g for _, g in keep]).T, lower=0)[0].T
-            # the trust region of _clip, per start, and the update of _apply, batched
-            steps = steps.reshape(len(live), -1, 2, 3)
-            sq = np.einsum('bkij,bkij->bki', steps, steps).max(axis=1)
-            factor = np.minimum(1.0, np.minimum(
-                self.max_step / np.maximum(np.sqrt(sq[:, 0]), 1e-300),
-                self.max_rotation / np.maximum(np.sqrt(sq[:, 1]), 1e-300)))
-            steps = steps * factor[:, None, None, None]
-            pos[live, 1:] += steps[:, :, 0]
-            rot[live, 1:] = exp_so3(steps[:, :, 1]) @ rot[live, 1:]
+            self._step_many(rot, pos, live, steps)
         return out
 
     # ------------------------------------------------------------------ sensitivities

@@ -183,6 +183,30 @@ def test_cold_start_from_upright_finds_a_far_bend(paper, bend_deg):
     assert np.abs(eq.positions - result.config.positions).max() <= 1e-6
 
 
+def slackening_ramp(spacing):
+    """
+    Return the solver and (passive, actuators, equilibrium) along the prototype's ramp.
+
+    The three actuators lengthened together from upright, ``spacing`` apart, then in 10 um
+    steps up to where no stable equilibrium is left (slack).
+    """
+    from hedra_ik.ik_interface import solver_for
+    uik = solver_for('prototype')
+    fs, passive = uik.fs, uik.passive_l0
+    eq, l0 = uik.reference_eq, uik.reference_l0.copy()
+    targets = list(np.arange(0.3000, 0.3122, spacing)) + list(np.arange(0.3122, 0.3125, 1e-5))
+    items = []
+    for value in targets:
+        new = np.full(3, value)
+        try:
+            eq = fs.solve_vectors(passive, new, fs.predict(eq, l0, new))
+        except ForwardStaticsError:
+            break  # slack: no stable equilibrium any more
+        l0 = new
+        items.append((passive, l0, eq))
+    return fs, items
+
+
 def test_quick_nudge_test_agrees_with_the_full_one():
     """
     The chord-step return of the nudge test answers as the full Newton return does.
@@ -191,19 +215,10 @@ def test_quick_nudge_test_agrees_with_the_full_one():
     slack the equilibria stop holding under the 0.1 mm nudge (a nudge slackens an
     actuator): both tests must call the same equilibria held and toppled.
     """
-    from hedra_ik.ik_interface import solver_for
-    uik = solver_for('prototype')
-    fs, passive = uik.fs, uik.passive_l0
-    eq, l0 = uik.reference_eq, uik.reference_l0.copy()
-    targets = list(np.arange(0.3000, 0.3122, 0.0004)) + list(np.arange(0.3122, 0.3125, 1e-5))
+    fs, items = slackening_ramp(0.0004)
     answers = []
-    for value in targets:
-        new = np.full(3, value)
-        try:
-            eq = fs.solve_vectors(passive, new, fs.predict(eq, l0, new))
-        except ForwardStaticsError:
-            break  # slack: no stable equilibrium any more
-        l0 = new
+    for passive, l0, eq in items:
+        value = l0[0]
         quick = fs.holds_under_perturbation(passive, l0, eq, 1e-4)
         full = fs.holds_under_perturbation(passive, l0, eq, 1e-4, quick=False)
         answers.append((value, quick, full))
@@ -219,20 +234,7 @@ def test_batched_nudge_test_answers_as_the_single_full_one():
     must be the full Newton test's one by one, toppled ones included (a batch that
     accepted whatever a neighbour accepted, or skipped the returns, would fail here).
     """
-    from hedra_ik.ik_interface import solver_for
-    uik = solver_for('prototype')
-    fs, passive = uik.fs, uik.passive_l0
-    eq, l0 = uik.reference_eq, uik.reference_l0.copy()
-    targets = list(np.arange(0.3000, 0.3122, 0.0008)) + list(np.arange(0.3122, 0.3125, 1e-5))
-    items = []
-    for value in targets:
-        new = np.full(3, value)
-        try:
-            eq = fs.solve_vectors(passive, new, fs.predict(eq, l0, new))
-        except ForwardStaticsError:
-            break  # slack: no stable equilibrium any more
-        l0 = new
-        items.append((passive, l0, eq))
+    fs, items = slackening_ramp(0.0008)
     full = [fs.holds_under_perturbation(p, a, e, 1e-4, quick=False) for p, a, e in items]
     assert any(full) and not all(full)
     assert fs.holds_under_perturbation_many(items, 1e-4) == full
